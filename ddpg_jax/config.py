@@ -1,0 +1,174 @@
+"""Static configuration (shapes, loop lengths) and per-whale hyperparameters of DDPG."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+HEADS = ("tanh", "sigmoid", "linear")
+
+# Ornstein-Uhlenbeck defaults, per action dimension (steer, accel, brake).
+# Default: the standard process of Lillicrap et al. 2016 (the paper's reference [14], whose
+# hyperparameters are the paper's "reference" set): theta=0.15, sigma=0.2, mu=0, dt=1.
+OU_LILLICRAP = dict(ou_theta=(0.15, 0.15, 0.15), ou_mu=(0.0, 0.0, 0.0), ou_sigma=(0.2, 0.2, 0.2))
+# The values of the common DDPG-on-TORCS code (the paper's reference [45], yanpanlau's
+# DDPG-Keras-Torcs): steer (0.6, 0, 0.3), accel (1.0, 0.5, 0.1), brake (1.0, -0.1, 0.05).
+# There they are applied to the action itself; here they drive a proper OU state (dt=1),
+# which with theta=1 is white noise around mu (a bias towards throttle, away from the brake).
+OU_TORCS = dict(ou_theta=(0.6, 1.0, 1.0), ou_mu=(0.0, 0.5, -0.1), ou_sigma=(0.3, 0.1, 0.05))
+
+
+@struct.dataclass
+class HParams:
+    """The five hyperparameters the WOA tunes, each with a leading whale axis [N].
+
+    Order of the WOA search space: actor_lr, critic_lr, gamma, tau, batch_size.
+    """
+
+    actor_lr: jnp.ndarray
+    critic_lr: jnp.ndarray
+    gamma: jnp.ndarray
+    tau: jnp.ndarray
+    batch_size: jnp.ndarray
+
+    @classmethod
+    def create(cls, actor_lr: Any, critic_lr: Any, gamma: Any, tau: Any, batch_size: Any
+               ) -> HParams:
+        """Build HParams with canonical dtypes (f32, batch_size i32) and a whale axis."""
+        f = lambda x: jnp.atleast_1d(jnp.asarray(x, dtype=jnp.float32))  # noqa: E731
+        bs = np.asarray(batch_size)
+        if np.issubdtype(bs.dtype, np.floating):
+            bs = np.rint(bs)
+        hp = cls(f(actor_lr), f(critic_lr), f(gamma), f(tau),
+                 jnp.atleast_1d(jnp.asarray(bs, dtype=jnp.int32)))
+        n = {x.shape for x in (hp.actor_lr, hp.critic_lr, hp.gamma, hp.tau, hp.batch_size)}
+        if len(n) != 1 or len(next(iter(n))) != 1:
+            raise ValueError(f"HParams fields must all have shape [N]; got shapes {sorted(n)}")
+        return hp
+
+    @classmethod
+    def reference(cls, n: int = 1) -> HParams:
+        """The paper's reference set (Lillicrap; Table 5), repeated for n whales."""
+        return cls.create([1e-4] * n, [1e-3] * n, [0.99] * n, [1e-3] * n, [64] * n)
+
+    @property
+    def n(self) -> int:
+        """Number of whales."""
+        return int(self.actor_lr.shape[0])
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """NumPy dict in the WOA search-space order."""
+        return {k: np.asarray(getattr(self, k)) for k in
+                ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")}
+
+    def take(self, i: int | slice) -> HParams:
+        """A sub-population (keeps the whale axis)."""
+        sl = i if isinstance(i, slice) else slice(i, i + 1)
+        return HParams(*(getattr(self, k)[sl] for k in
+                         ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")))
+
+
+@dataclasses.dataclass(frozen=True)
+class DDPGConfig:
+    """Everything that fixes a shape or a loop length (hashable, static under jit).
+
+    Budget: set ``n_episodes`` (the paper's form: each whale trains that many episodes, each
+    capped by the env's own ``max_steps``; whales that finish stop learning and wait) or
+    ``total_steps`` (every whale runs exactly that many env steps), not both.
+    """
+
+    actor_hidden: tuple[int, ...] = (300, 300)      # Table 3
+    critic_hidden: tuple[int, int] = (600, 600)     # Table 3; the action enters layer 2
+    actor_heads: tuple[str, ...] = ("tanh", "sigmoid", "sigmoid")  # steer, accel, brake
+    final_init: float = 3e-3                        # output layers U[-3e-3, 3e-3] (Table 3)
+    action_low: tuple[float, ...] = (-1.0, 0.0, 0.0)
+    action_high: tuple[float, ...] = (1.0, 1.0, 1.0)
+    buffer_capacity: int = 100_000
+    max_batch_size: int = 512                       # Table 2 upper bound; padded minibatch
+    warmup_steps: int = 1_000                       # env steps per whale before learning
+    ou_theta: tuple[float, ...] = OU_LILLICRAP["ou_theta"]
+    ou_mu: tuple[float, ...] = OU_LILLICRAP["ou_mu"]
+    ou_sigma: tuple[float, ...] = OU_LILLICRAP["ou_sigma"]
+    ou_dt: float = 1.0
+    n_episodes: int | None = 100
+    max_episode_steps: int | None = None            # expected env cap; checked if env has it
+    total_steps: int | None = None
+    max_recorded_episodes: int | None = None        # default: n_episodes (or 1000)
+    chunk_steps: int = 1_000                        # env steps per run_chunk call
+
+    def __post_init__(self) -> None:
+        def bad(field: str, allowed: str) -> None:
+            raise ValueError(f"DDPGConfig.{field}={getattr(self, field)!r}; allowed: {allowed}")
+
+        if (self.n_episodes is None) == (self.total_steps is None):
+            raise ValueError("DDPGConfig: set exactly one of n_episodes (paper form) and "
+                             f"total_steps; got n_episodes={self.n_episodes}, "
+                             f"total_steps={self.total_steps}")
+        for f in ("buffer_capacity", "max_batch_size", "chunk_steps"):
+            if int(getattr(self, f)) < 1:
+                bad(f, "an integer >= 1")
+        for f in ("n_episodes", "total_steps", "max_recorded_episodes", "max_episode_steps"):
+            v = getattr(self, f)
+            if v is not None and int(v) < 1:
+                bad(f, "None or an integer >= 1")
+        if self.warmup_steps < 0:
+            bad("warmup_steps", "an integer >= 0")
+        if len(self.critic_hidden) != 2:
+            bad("critic_hidden", "two widths (the action enters the second layer)")
+        if not self.actor_hidden or min(self.actor_hidden) < 1 or min(self.critic_hidden) < 1:
+            bad("actor_hidden", "non-empty tuples of widths >= 1")
+        for h in self.actor_heads:
+            if h not in HEADS:
+                bad("actor_heads", f"a tuple of {HEADS}")
+        a = len(self.actor_heads)
+        for f in ("action_low", "action_high", "ou_theta", "ou_mu", "ou_sigma"):
+            if len(getattr(self, f)) != a:
+                bad(f, f"a tuple of length {a} (one per action dimension, as actor_heads)")
+
+    @property
+    def action_dim(self) -> int:
+        """Number of action dimensions."""
+        return len(self.actor_heads)
+
+    @property
+    def n_record(self) -> int:
+        """Length of the per-episode record arrays."""
+        if self.max_recorded_episodes is not None:
+            return int(self.max_recorded_episodes)
+        return int(self.n_episodes) if self.n_episodes is not None else 1000
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (for serialisation)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DDPGConfig:
+        """Inverse of to_dict (lists become tuples)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        kw = {k: tuple(v) if isinstance(v, list | tuple) else v for k, v in d.items()
+              if k in names}
+        return cls(**kw)
+
+
+def check_hparams(hp: HParams, config: DDPGConfig) -> None:
+    """Raise a clear error for out-of-range concrete hyperparameters."""
+    try:
+        d = hp.as_dict()
+    except Exception:  # traced values: nothing to check
+        return
+    bs = d["batch_size"]
+    if np.any(bs < 1) or np.any(bs > config.max_batch_size):
+        raise ValueError(f"HParams.batch_size={bs.tolist()}; allowed: 1..max_batch_size="
+                         f"{config.max_batch_size} (raise DDPGConfig.max_batch_size)")
+    if np.any(bs > config.buffer_capacity):
+        raise ValueError(f"HParams.batch_size={bs.tolist()} exceeds buffer_capacity")
+    for k in ("gamma", "tau"):
+        if np.any(d[k] < 0) or np.any(d[k] > 1):
+            raise ValueError(f"HParams.{k}={d[k].tolist()}; allowed: [0, 1]")
+    for k in ("actor_lr", "critic_lr"):
+        if np.any(d[k] < 0):
+            raise ValueError(f"HParams.{k}={d[k].tolist()}; allowed: >= 0")

@@ -1,0 +1,37 @@
+"""DDPG losses (Eq. 10, 11, 13) with a per-whale batch size as a mask over a padded batch."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ddpg_jax.config import DDPGConfig
+from ddpg_jax.networks import Params, actor_apply, critic_apply
+from ddpg_jax.replay import Batch
+
+
+def batch_mask(max_batch: int, batch_size: jax.Array) -> jax.Array:
+    """Weights 1/b on the first b of max_batch samples, 0 elsewhere (mean over exactly b)."""
+    b = jnp.clip(batch_size, 1, max_batch)
+    return (jnp.arange(max_batch) < b).astype(jnp.float32) / b.astype(jnp.float32)
+
+
+def td_target(target_actor: Params, target_critic: Params, batch: Batch, gamma: jax.Array,
+              config: DDPGConfig) -> jax.Array:
+    """Eq. 11: y = r + gamma (1 - terminated) Q'(s', mu'(s')); truncation bootstraps."""
+    q_next = critic_apply(target_critic, batch.next_obs,
+                          actor_apply(target_actor, batch.next_obs, config))
+    return batch.reward + gamma * (1.0 - batch.terminated) * q_next
+
+
+def critic_loss(critic: Params, batch: Batch, y: jax.Array, weights: jax.Array) -> jax.Array:
+    """Eq. 10: L = 1/b sum_i (y_i - Q(s_i, a_i))^2 over the whale's own b samples."""
+    err = jax.lax.stop_gradient(y) - critic_apply(critic, batch.obs, batch.action)
+    return jnp.sum(weights * err * err)
+
+
+def actor_loss(actor: Params, critic: Params, batch: Batch, weights: jax.Array,
+               config: DDPGConfig) -> jax.Array:
+    """Eq. 13 as a loss: -1/b sum_i Q(s_i, mu(s_i)); its gradient is the DPG of Eq. 13."""
+    q = critic_apply(critic, batch.obs, actor_apply(actor, batch.obs, config))
+    return -jnp.sum(weights * q)

@@ -1,0 +1,117 @@
+"""Tiny single-car envs with known optimal Q (gymnax-style), for tests and examples.
+
+``CountdownEnv``: reward 1 every step, episode of ``horizon`` steps; the observation holds
+the step index t/horizon in dim 0. With ``terminal=True`` the last step terminates, so
+Q(t) = (1 - gamma^(H - t)) / (1 - gamma); with ``terminal=False`` it is truncated and
+bootstraps, so Q(t) = 1 / (1 - gamma) for every t.
+
+``BanditEnv``: one-step episodes (always terminated): obs ~ U[-1, 1]^D, reward
+1 - (steer - obs_0)^2 - (accel - c)^2 - brake^2, so Q*(s, a) = r(s, a) and the optimal
+action is (obs_0, c, 0).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class ProbeParams:
+    """Params of the probe envs (shared by all cars)."""
+
+    max_steps: int = struct.field(pytree_node=False, default=10)
+
+
+@struct.dataclass
+class ProbeState:
+    """Step counter and current observation."""
+
+    t: jax.Array
+    obs: jax.Array
+
+
+def _info(terminal_obs: jax.Array, distance: jax.Array) -> dict[str, jax.Array]:
+    return {"terminal_obs": terminal_obs, "distance": distance}
+
+
+class CountdownEnv:
+    """Reward 1 per step, ``horizon`` steps, then terminated or truncated (see module doc)."""
+
+    def __init__(self, horizon: int = 10, terminal: bool = True, obs_dim: int = 29,
+                 action_dim: int = 3):
+        self.horizon, self.terminal = int(horizon), bool(terminal)
+        self.obs_dim, self.action_dim = int(obs_dim), int(action_dim)
+
+    def default_params(self, **kwargs: Any) -> ProbeParams:
+        """Params with max_steps = horizon."""
+        return ProbeParams(max_steps=kwargs.get("max_steps", self.horizon))
+
+    def _obs(self, t: jax.Array) -> jax.Array:
+        return jnp.zeros(self.obs_dim, jnp.float32).at[0].set(t / self.horizon)
+
+    def reset(self, key: jax.Array, params: ProbeParams) -> tuple[jax.Array, ProbeState]:
+        """Start at t = 0."""
+        t = jnp.int32(0)
+        return self._obs(t), ProbeState(t, self._obs(t))
+
+    def step(self, key: jax.Array, state: ProbeState, action: jax.Array, params: ProbeParams):
+        """Advance t; done at the horizon (auto-reset)."""
+        t = state.t + 1
+        done = t >= self.horizon
+        term = done & self.terminal
+        trunc = done & (not self.terminal)
+        next_obs = self._obs(t)
+        t_new = jnp.where(done, 0, t)
+        obs = self._obs(t_new)
+        return (obs, ProbeState(t_new, obs), jnp.float32(1.0), term, trunc,
+                _info(next_obs, jnp.float32(1.0)))
+
+    def q_star(self, t: jax.Array, gamma: float) -> jax.Array:
+        """The true Q at step index t (any action)."""
+        t = jnp.asarray(t, jnp.float32)
+        if self.terminal:
+            return (1.0 - gamma ** (self.horizon - t)) / (1.0 - gamma)
+        return jnp.full_like(t, 1.0 / (1.0 - gamma))
+
+    def __hash__(self) -> int:
+        return hash((CountdownEnv, self.horizon, self.terminal, self.obs_dim, self.action_dim))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, CountdownEnv) and hash(self) == hash(other)
+
+
+class BanditEnv:
+    """One-step episodes with reward 1 - (a0 - s0)^2 - (a1 - c)^2 - a2^2 (see module doc)."""
+
+    def __init__(self, obs_dim: int = 29, accel_target: float = 0.7):
+        self.obs_dim, self.action_dim, self.c = int(obs_dim), 3, float(accel_target)
+
+    def default_params(self, **kwargs: Any) -> ProbeParams:
+        """Params with max_steps = 1."""
+        return ProbeParams(max_steps=1)
+
+    def reset(self, key: jax.Array, params: ProbeParams) -> tuple[jax.Array, ProbeState]:
+        """A random observation."""
+        obs = jax.random.uniform(key, (self.obs_dim,), jnp.float32, -1.0, 1.0)
+        return obs, ProbeState(jnp.int32(0), obs)
+
+    def reward(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        """r(s, a) = Q*(s, a)."""
+        a = jnp.clip(action, jnp.array([-1.0, 0.0, 0.0]), jnp.array([1.0, 1.0, 1.0]))
+        return 1.0 - (a[..., 0] - obs[..., 0]) ** 2 - (a[..., 1] - self.c) ** 2 - a[..., 2] ** 2
+
+    def step(self, key: jax.Array, state: ProbeState, action: jax.Array, params: ProbeParams):
+        """Reward, terminate, reset."""
+        r = self.reward(state.obs, action)
+        obs, new = self.reset(key, params)
+        return obs, new, r, jnp.bool_(True), jnp.bool_(False), _info(state.obs, jnp.float32(0.0))
+
+    def __hash__(self) -> int:
+        return hash((BanditEnv, self.obs_dim, self.c))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, BanditEnv) and hash(self) == hash(other)

@@ -1,0 +1,310 @@
+"""A whale population's DDPG training as one jitted program (paper Algorithm 3, lines 5-23).
+
+Every whale has its own networks, Adam states, replay buffer, OU noise, key and
+hyperparameters; act, store and update are vmapped over whales and the env is stepped as
+one batch of N cars. Hyperparameters are data (no re-trace for new whales).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from ddpg_jax.config import DDPGConfig, HParams, check_hparams
+from ddpg_jax.env_api import BatchEnv
+from ddpg_jax.learner import Learner, all_finite, ddpg_update, learner_init
+from ddpg_jax.networks import Params, actor_apply
+from ddpg_jax.noise import ou_reset, ou_step
+from ddpg_jax.replay import Buffer, buffer_add, buffer_init, buffer_sample
+
+STATUS_NAMES = ("ok", "diverged")
+
+
+@struct.dataclass
+class Stats:
+    """Per-whale counters and per-episode records (arrays of length n_record)."""
+
+    total_reward: jax.Array
+    steps: jax.Array
+    episodes: jax.Array
+    n_updates: jax.Array
+    ep_reward: jax.Array
+    ep_steps: jax.Array
+    ep_distance: jax.Array
+    ep_closs: jax.Array
+    ep_aloss: jax.Array
+    ep_updates: jax.Array
+    rec_reward: jax.Array
+    rec_steps: jax.Array
+    rec_distance: jax.Array
+    rec_closs: jax.Array
+    rec_aloss: jax.Array
+    finished: jax.Array
+    diverged: jax.Array
+
+
+@struct.dataclass
+class TrainState:
+    """Everything a population's training carries; a pytree (flax.serialization-able)."""
+
+    hp: HParams
+    key: jax.Array          # [N, 2] raw uint32 keys, one per whale
+    learner: Learner        # leading whale axis on every leaf
+    buffer: Buffer
+    noise: jax.Array        # [N, A] OU states
+    obs: jax.Array          # [N, D]
+    env_state: Any
+    stats: Stats
+
+
+def _stats_init(n_record: int) -> Stats:
+    f, i = jnp.float32(0.0), jnp.int32(0)
+    rf = jnp.zeros(n_record, jnp.float32)
+    nan = jnp.full(n_record, jnp.nan, jnp.float32)
+    return Stats(f, i, i, i, f, i, f, f, f, i, rf, jnp.zeros(n_record, jnp.int32), rf, nan, nan,
+                 jnp.bool_(False), jnp.bool_(False))
+
+
+def _to_raw_keys(key: jax.Array, n: int) -> jax.Array:
+    """One key -> split into n whale keys; n keys -> as is. Returns raw uint32 [n, 2]."""
+    key = jnp.asarray(key) if not isinstance(key, jax.Array) else key
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        key = jax.random.key_data(key)
+    if key.ndim == 1:
+        return jax.random.split(key, n)
+    if key.ndim == 2 and key.shape[0] == n:
+        return key
+    raise ValueError(f"key: expected one PRNG key or a batch of {n} keys (one per whale); "
+                     f"got shape {key.shape}")
+
+
+def explore_action(actor: Params, obs: jax.Array, noise: jax.Array, key: jax.Array,
+                   config: DDPGConfig) -> tuple[jax.Array, jax.Array]:
+    """a_t = mu(s_t) + N_t (Algorithm 3, line 14), clipped to the action bounds."""
+    noise = ou_step(key, noise, config)
+    a = actor_apply(actor, obs, config) + noise
+    a = jnp.clip(a, jnp.asarray(config.action_low), jnp.asarray(config.action_high))
+    return a, noise
+
+
+def _update_stats(s: Stats, active: jax.Array, r: jax.Array, done: jax.Array, dist: jax.Array,
+                  learned: jax.Array, closs: jax.Array, aloss: jax.Array, diverged_now: jax.Array,
+                  config: DDPGConfig) -> Stats:
+    """Accumulate one step of one whale; record and reset the episode when it ends."""
+    af = active.astype(jnp.float32)
+    lf = learned.astype(jnp.float32)
+    s = s.replace(total_reward=s.total_reward + af * r, steps=s.steps + active,
+                  n_updates=s.n_updates + learned,
+                  ep_reward=s.ep_reward + af * r, ep_steps=s.ep_steps + active,
+                  ep_distance=s.ep_distance + af * dist,
+                  ep_closs=s.ep_closs + lf * jnp.where(learned, closs, 0.0),
+                  ep_aloss=s.ep_aloss + lf * jnp.where(learned, aloss, 0.0),
+                  ep_updates=s.ep_updates + learned)
+    end = active & done & ~diverged_now
+    n_rec = s.rec_reward.shape[0]
+    j = jnp.minimum(s.episodes, n_rec - 1)
+    write = end & (s.episodes < n_rec)
+    nu = jnp.maximum(s.ep_updates, 1).astype(jnp.float32)
+    mean_or_nan = lambda x: jnp.where(s.ep_updates > 0, x / nu, jnp.nan)  # noqa: E731
+    put = lambda arr, v: arr.at[j].set(jnp.where(write, v, arr[j]))  # noqa: E731
+    zero_if = lambda x: jnp.where(end, jnp.zeros_like(x), x)  # noqa: E731
+    s = s.replace(
+        rec_reward=put(s.rec_reward, s.ep_reward), rec_steps=put(s.rec_steps, s.ep_steps),
+        rec_distance=put(s.rec_distance, s.ep_distance),
+        rec_closs=put(s.rec_closs, mean_or_nan(s.ep_closs)),
+        rec_aloss=put(s.rec_aloss, mean_or_nan(s.ep_aloss)),
+        episodes=s.episodes + end,
+        ep_reward=zero_if(s.ep_reward), ep_steps=zero_if(s.ep_steps),
+        ep_distance=zero_if(s.ep_distance), ep_closs=zero_if(s.ep_closs),
+        ep_aloss=zero_if(s.ep_aloss), ep_updates=zero_if(s.ep_updates))
+    if config.n_episodes is not None:
+        fin = s.episodes >= config.n_episodes
+        if config.max_episode_steps is not None:  # safety bound for an env that never ends
+            fin = fin | (s.steps >= config.n_episodes * config.max_episode_steps)
+    else:
+        fin = s.steps >= config.total_steps
+    return s.replace(finished=s.finished | fin, diverged=s.diverged | diverged_now)
+
+
+class Trainer:
+    """``make_train``'s result: ``trainer(hp, key)`` or the chunked init/run_chunk/results."""
+
+    def __init__(self, config: DDPGConfig, benv: BatchEnv, env_params: Any):
+        self.config, self.benv, self.env_params = config, benv, env_params
+        self.obs_dim = int(benv.obs_dim)
+        if int(benv.action_dim) != config.action_dim:
+            raise ValueError(f"env action_dim={benv.action_dim} but DDPGConfig.actor_heads has "
+                             f"{config.action_dim} entries; they must match")
+        cap = getattr(env_params, "max_steps", None)
+        if (config.max_episode_steps is not None and isinstance(cap, int | np.integer)
+                and int(cap) != config.max_episode_steps):
+            raise ValueError(f"DDPGConfig.max_episode_steps={config.max_episode_steps} but "
+                             f"env_params.max_steps={cap}; they must be equal")
+        self.trace_count = {"init": 0, "step": 0, "run": 0}
+        self._init = jax.jit(self._init_impl)
+        self._chunk = jax.jit(self._chunk_impl)
+        self._run = jax.jit(self._run_impl)
+
+    # ---- one env step of the whole population -------------------------------------------
+    def _step(self, st: TrainState, env_params: Any) -> TrainState:
+        self.trace_count["step"] += 1
+        cfg = self.config
+        ks = jax.vmap(lambda k: jax.random.split(k, 4))(st.key)
+        key, k_noise, k_env, k_sample = ks[:, 0], ks[:, 1], ks[:, 2], ks[:, 3]
+        active = ~(st.stats.finished | st.stats.diverged)
+        a, noise = jax.vmap(explore_action, in_axes=(0, 0, 0, 0, None))(
+            st.learner.actor, st.obs, st.noise, k_noise, cfg)
+        a = jnp.where(active[:, None], a, jnp.zeros_like(a))  # finished whales send no-op
+        obs, env_state, r, term, trunc, info = self.benv.step(k_env, st.env_state, a,
+                                                              env_params)
+        r = jnp.asarray(r, jnp.float32)
+        buf = jax.vmap(buffer_add)(st.buffer, st.obs, a, r, info["terminal_obs"], term, active)
+        need = jnp.maximum(cfg.warmup_steps, st.hp.batch_size)
+        learn = active & (buf.size >= need)
+
+        def do(args: tuple) -> tuple:
+            lrn, b, kk = args
+            batch = jax.vmap(buffer_sample, in_axes=(0, 0, None))(kk, b, cfg.max_batch_size)
+            new, cl, al = jax.vmap(ddpg_update, in_axes=(0, 0, 0, 0, 0, None))(
+                lrn, batch, st.hp.gamma, st.hp.tau, st.hp.batch_size, cfg)
+            ok = jnp.isfinite(cl) & jnp.isfinite(al) & jax.vmap(all_finite)(
+                (new.actor, new.critic))
+            return new, cl, al, ok
+
+        def skip(args: tuple) -> tuple:
+            n = args[0].actor_opt.count.shape[0] if hasattr(args[0].actor_opt, "count") \
+                else st.obs.shape[0]
+            z = jnp.zeros(n, jnp.float32)
+            return args[0], z, z, jnp.ones(n, bool)
+
+        new, cl, al, ok = jax.lax.cond(jnp.any(learn), do, skip, (st.learner, buf, k_sample))
+        keep = learn & ok
+        learner = jax.tree_util.tree_map(
+            lambda n_, o_: jnp.where(keep.reshape((-1,) + (1,) * (n_.ndim - 1)), n_, o_),
+            new, st.learner)
+        diverged_now = learn & ~ok
+        done = term | trunc
+        stats = jax.vmap(_update_stats, in_axes=(0,) * 9 + (None,))(
+            st.stats, active, r, done, jnp.asarray(info["distance"], jnp.float32), keep, cl, al,
+            diverged_now, cfg)
+        noise = jnp.where(done[:, None], ou_reset(cfg)[None], noise)
+        return st.replace(key=key, learner=learner, buffer=buf, noise=noise, obs=obs,
+                          env_state=env_state, stats=stats)
+
+    # ---- jitted entry points ---------------------------------------------------------------
+    def _init_impl(self, key: jax.Array, hp: HParams, env_params: Any) -> TrainState:
+        self.trace_count["init"] += 1
+        cfg, n = self.config, hp.actor_lr.shape[0]
+        ks = jax.vmap(lambda k: jax.random.split(k, 3))(key)
+        learner = jax.vmap(learner_init, in_axes=(0, None, 0, 0, None))(
+            ks[:, 0], self.obs_dim, hp.actor_lr, hp.critic_lr, cfg)
+        obs, env_state = self.benv.reset(ks[:, 1], env_params)
+        buf = jax.vmap(lambda _: buffer_init(cfg.buffer_capacity, self.obs_dim,
+                                             cfg.action_dim))(jnp.arange(n))
+        stats = jax.vmap(lambda _: _stats_init(cfg.n_record))(jnp.arange(n))
+        noise = jnp.broadcast_to(ou_reset(cfg), (n, cfg.action_dim))
+        return TrainState(hp, ks[:, 2], learner, buf, noise, jnp.asarray(obs, jnp.float32),
+                          env_state, stats)
+
+    def _chunk_impl(self, st: TrainState, env_params: Any) -> TrainState:
+        def cond(c: tuple) -> jax.Array:
+            return (c[0] < self.config.chunk_steps) & ~_all_done(c[1])
+
+        def body(c: tuple) -> tuple:
+            return c[0] + 1, self._step(c[1], env_params)
+
+        return jax.lax.while_loop(cond, body, (jnp.int32(0), st))[1]
+
+    def _run_impl(self, key: jax.Array, hp: HParams, env_params: Any) -> TrainState:
+        self.trace_count["run"] += 1
+        st = self._init_impl(key, hp, env_params)
+        return jax.lax.while_loop(lambda s: ~_all_done(s),
+                                  lambda s: self._step(s, env_params), st)
+
+    # ---- public API ----------------------------------------------------------------------
+    def _prep(self, key: jax.Array, hp: HParams) -> tuple[jax.Array, HParams]:
+        hp = HParams.create(hp.actor_lr, hp.critic_lr, hp.gamma, hp.tau, hp.batch_size)
+        check_hparams(hp, self.config)
+        return _to_raw_keys(key, hp.n), hp
+
+    def init(self, key: jax.Array, hp: HParams) -> TrainState:
+        """Fresh population state (Algorithm 3, lines 6-9) for one key or N whale keys."""
+        key, hp = self._prep(key, hp)
+        return self._init(key, hp, self.env_params)
+
+    def run_chunk(self, state: TrainState) -> TrainState:
+        """Advance every whale by ``config.chunk_steps`` env steps (or until all are done)."""
+        return self._chunk(state, self.env_params)
+
+    def is_done(self, state: TrainState) -> bool:
+        """True when every whale has finished its budget or diverged."""
+        return bool(_all_done(state))
+
+    def progress(self, state: TrainState) -> dict[str, np.ndarray]:
+        """Per-whale episodes done, env steps, updates, finished and diverged flags."""
+        s = jax.device_get(state.stats)
+        return {"episodes": np.asarray(s.episodes), "steps": np.asarray(s.steps),
+                "updates": np.asarray(s.n_updates), "finished": np.asarray(s.finished),
+                "diverged": np.asarray(s.diverged)}
+
+    def results(self, state: TrainState) -> dict[str, np.ndarray]:
+        """Per-whale fitness and curves as NumPy (see ``results_from_stats``)."""
+        return results_from_stats(state.stats)
+
+    def run(self, hp: HParams, key: jax.Array) -> TrainState:
+        """The whole training in one jitted call; returns the final state."""
+        key, hp = self._prep(key, hp)
+        return self._run(key, hp, self.env_params)
+
+    def __call__(self, hp: HParams, key: jax.Array) -> dict[str, np.ndarray]:
+        """Train the population to the end and return ``results``."""
+        return self.results(self.run(hp, key))
+
+
+def _all_done(st: TrainState) -> jax.Array:
+    return jnp.all(st.stats.finished | st.stats.diverged)
+
+
+def results_from_stats(stats: Stats) -> dict[str, np.ndarray]:
+    """NumPy results per whale [N] / [N, E].
+
+    fitness: total reward over the whole training (the paper's fitness), -inf if diverged;
+    episode_reward/steps/distance/critic_loss/actor_loss: per recorded episode (losses are
+    the episode's mean over its updates, NaN before learning starts), valid where
+    episode_mask; status: "ok" or "diverged".
+    """
+    s = jax.device_get(stats)
+    div = np.asarray(s.diverged)
+    n_rec = s.rec_reward.shape[-1]
+    mask = np.arange(n_rec)[None, :] < np.minimum(np.asarray(s.episodes), n_rec)[:, None]
+    return {
+        "fitness": np.where(div, -np.inf, np.asarray(s.total_reward, np.float64)),
+        "total_reward": np.asarray(s.total_reward),
+        "episodes": np.asarray(s.episodes), "steps": np.asarray(s.steps),
+        "updates": np.asarray(s.n_updates),
+        "episode_reward": np.asarray(s.rec_reward), "episode_steps": np.asarray(s.rec_steps),
+        "episode_distance": np.asarray(s.rec_distance),
+        "episode_critic_loss": np.asarray(s.rec_closs),
+        "episode_actor_loss": np.asarray(s.rec_aloss), "episode_mask": mask,
+        "status": np.array([STATUS_NAMES[int(d)] for d in div]),
+        "diverged": div,
+    }
+
+
+@functools.wraps(Trainer)
+def make_train(config: DDPGConfig, benv: BatchEnv, env_params: Any) -> Trainer:
+    """Build the population trainer: ``trainer(hp, key) -> results`` (see Trainer).
+
+    Args:
+      config: frozen DDPGConfig (shapes, budget, noise).
+      benv: a batched env (``ddpg_jax.env_api``), N cars for N whales.
+      env_params: the env's params, shared by all cars.
+    Returns:
+      A Trainer; hyperparameters and keys are data (no re-trace between populations).
+    """
+    return Trainer(config, benv, env_params)
