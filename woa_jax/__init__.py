@@ -1,0 +1,25 @@
+"""woa_jax: the Whale Optimization Algorithm in JAX (core: space, woa, optimize, checkpoint)."""
+
+from woa_jax.optimize import BoundWarning, History, Result, make_run, optimize, run_jax
+from woa_jax.space import Integer, LogUniform, SearchSpace, Uniform, preset
+from woa_jax.woa import WOAParams, WOAState, ask, init, make_params, tell
+
+__all__ = [
+    "BoundWarning",
+    "History",
+    "Integer",
+    "LogUniform",
+    "Result",
+    "SearchSpace",
+    "Uniform",
+    "WOAParams",
+    "WOAState",
+    "ask",
+    "init",
+    "make_params",
+    "make_run",
+    "optimize",
+    "preset",
+    "run_jax",
+    "tell",
+]

@@ -1,0 +1,394 @@
+"""`optimize()`: a whole WOA run over a `SearchSpace`, on the JAX path or a host ask/tell loop.
+
+Keys: `PRNGKey(seed)` splits into (init_key, loop_key); iteration t uses
+`iteration_keys(loop_key, t) = split(fold_in(loop_key, t), 3)` -> (ask, tell, fitness) keys,
+the same on both paths and after a resume, so the same seed and the same fitness values
+give bit-identical runs whichever path runs them.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization, struct
+
+from woa_jax import checkpoint, woa
+from woa_jax.space import SearchSpace
+
+BACKENDS = ("auto", "jax", "host")
+BOUND_TOL = 0.01
+
+
+class BoundWarning(UserWarning):
+    """The best point lies within 1 % of a search bound: the range may be too narrow."""
+
+
+@struct.dataclass
+class Trace:
+    """Per-iteration record of a run (leading axis: iteration)."""
+
+    positions: jax.Array  # f32[T, N, D] evaluated positions (in the optimiser's box)
+    fitness: jax.Array  # f32[T, N] their fitness as returned (NaN kept)
+    leader_position: jax.Array  # f32[T, D] leader after the iteration
+    leader_score: jax.Array  # f32[T] its score (minimised; +inf: none yet)
+
+
+def iteration_keys(loop_key: jax.Array, t) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(ask_key, tell_key, fitness_key) of iteration t, derived from the loop key only."""
+    k = jax.random.split(jax.random.fold_in(loop_key, t), 3)
+    return k[0], k[1], k[2]
+
+
+def seed_keys(seed: int) -> tuple[jax.Array, jax.Array]:
+    """(init_key, loop_key) of a run with this seed."""
+    k = jax.random.split(jax.random.PRNGKey(seed))
+    return k[0], k[1]
+
+
+def make_step(box_fitness: Callable, params: woa.WOAParams, *, fitness_with_key: bool = False):
+    """One iteration (ask, evaluate, tell) as a pure function step(state, loop_key, t).
+
+    `box_fitness(x)` (or `box_fitness(key, x)` with `fitness_with_key`) maps f32[N, D]
+    positions in the box to fitness [N].
+    """
+
+    def step(state: woa.WOAState, loop_key: jax.Array, t) -> tuple[woa.WOAState, Trace]:
+        ask_key, tell_key, fit_key = iteration_keys(loop_key, t)
+        x, state = woa.ask(ask_key, state, params)
+        f = box_fitness(fit_key, x) if fitness_with_key else box_fitness(x)
+        f = jnp.asarray(f, jnp.float32).reshape(params.n_whales)
+        state = woa.tell(tell_key, x, f, state, params)
+        return state, Trace(x, f, state.leader_position, state.leader_score)
+
+    return step
+
+
+def make_run(box_fitness: Callable, params: woa.WOAParams, *, fitness_with_key: bool = False):
+    """A pure `run(key) -> (final WOAState, Trace)`: the whole run as one `lax.scan`.
+
+    jit it, or vmap it over keys for many seeds: `jax.jit(jax.vmap(make_run(f, p)))(keys)`.
+    Makes `params.n_iterations * params.n_whales` fitness evaluations (iteration 0 evaluates
+    the initial population). See `woa_jax.woa` for the variant and equations (Eq. 1-8).
+    """
+    step = make_step(box_fitness, params, fitness_with_key=fitness_with_key)
+
+    def run(key: jax.Array) -> tuple[woa.WOAState, Trace]:
+        init_key, loop_key = jax.random.split(key)
+        state = woa.init(init_key, params)
+        return jax.lax.scan(
+            lambda s, t: step(s, loop_key, t), state, jnp.arange(params.n_iterations)
+        )
+
+    return run
+
+
+def run_jax(
+    key: jax.Array, box_fitness: Callable, params: woa.WOAParams, *, fitness_with_key: bool = False
+) -> tuple[woa.WOAState, Trace]:
+    """Pure whole-run function (vmappable over `key`): `make_run(box_fitness, params)(key)`.
+
+    Args:
+        key: PRNG key (`seed_keys` uses `PRNGKey(seed)`).
+        box_fitness: JAX function of f32[N, D] box positions (and a key first if
+            `fitness_with_key`) returning fitness [N].
+        params: `woa.WOAParams` (the box, N, T, variant, maximize).
+
+    Returns:
+        (final `WOAState`, per-iteration `Trace`).
+    """
+    return make_run(box_fitness, params, fitness_with_key=fitness_with_key)(key)
+
+
+@dataclass(frozen=True)
+class History:
+    """Per-iteration history (leading axis: iteration t = 0 .. T-1)."""
+
+    positions: np.ndarray  # [T, N, D] encoded (unit box)
+    values: dict[str, np.ndarray]  # name -> [T, N] decoded
+    fitness: np.ndarray  # [T, N] as returned by the fitness function
+    leader_position: np.ndarray  # [T, D] encoded leader after iteration t
+    leader_values: dict[str, np.ndarray]  # name -> [T] decoded leader
+    leader_fitness: np.ndarray  # [T] leader fitness after t (NaN: no finite fitness yet)
+
+
+@dataclass(frozen=True)
+class Result:
+    """Outcome of `optimize`: best point, history, evaluation count and bound flags."""
+
+    best: dict[str, Any]  # name -> decoded value (int for Integer dims)
+    best_fitness: float
+    best_position: np.ndarray  # [D] encoded
+    history: History
+    n_evaluations: int
+    n_iterations: int
+    at_bound: dict[str, bool]  # name -> best value within 1 % of a bound (encoded box)
+    warning: str | None
+    backend: str
+    state: woa.WOAState = field(repr=False)
+    settings: dict = field(repr=False, default_factory=dict)
+
+    def summary(self) -> str:
+        """A short printable report."""
+        vals = ", ".join(f"{k}={_fmt(v)}" for k, v in self.best.items())
+        lines = [
+            f"WOA best fitness {self.best_fitness:.6g} after {self.n_iterations} iterations "
+            f"({self.n_evaluations} evaluations, {self.backend} backend)",
+            f"best: {vals}",
+        ]
+        if self.warning:
+            lines.append(f"warning: {self.warning}")
+        return "\n".join(lines)
+
+
+def _fmt(v: Any) -> str:
+    return str(v) if isinstance(v, int) else f"{v:.4g}"
+
+
+def _settings(space, n_whales, n_iterations, seed, maximize, variant, fitness_with_key) -> dict:
+    return {
+        "format": 1,
+        "space": space.describe(),
+        "n_whales": n_whales,
+        "n_iterations": n_iterations,
+        "seed": seed,
+        "maximize": bool(maximize),
+        "variant": variant,
+        "fitness_with_key": bool(fitness_with_key),
+    }
+
+
+def _box_fitness(fitness_fn: Callable, space: SearchSpace, with_key: bool) -> Callable:
+    if with_key:
+        return lambda k, x: fitness_fn(k, space.decode(x))
+    return lambda x: fitness_fn(space.decode(x))
+
+
+def _traces_in_jax(box_fitness, params, with_key) -> bool:
+    x = jax.ShapeDtypeStruct((params.n_whales, params.n_dims), jnp.float32)
+    try:
+        if with_key:
+            out = jax.eval_shape(box_fitness, jax.random.PRNGKey(0), x)
+        else:
+            out = jax.eval_shape(box_fitness, x)
+    except Exception:  # noqa: BLE001 - anything that cannot trace runs on the host
+        return False
+    shape = getattr(out, "shape", None)
+    if shape is None or int(np.prod(shape)) != params.n_whales:
+        raise ValueError(
+            f"fitness_fn must return one fitness per whale, shape [{params.n_whales}], got "
+            f"{shape}"
+        )
+    return True
+
+
+def _bound_warning(space: SearchSpace, best_pos: np.ndarray, best: dict, flags: dict):
+    hit = [n for n, f in flags.items() if f]
+    if not hit:
+        return None
+    parts = []
+    for n in hit:
+        d = space.dims[n]
+        side = "lower" if best_pos[space.names.index(n)] <= 0.5 else "upper"
+        parts.append(f"{n}={_fmt(best[n])} ({side} bound {d.lo if side == 'lower' else d.hi})")
+    return (
+        "the best point lies within 1% of a search bound for " + ", ".join(parts)
+        + "; the optimum may lie outside the search range, consider widening it"
+    )
+
+
+class _Recorder:
+    """Accumulates per-iteration rows (NumPy) and serialises them for checkpoints."""
+
+    KEYS = ("positions", "fitness", "leader_position", "leader_score")
+
+    def __init__(self, saved: dict | None = None):
+        self.rows: dict[str, list[np.ndarray]] = {k: [] for k in self.KEYS}
+        if saved:
+            for k in self.KEYS:
+                self.rows[k] = list(np.asarray(saved[k]))
+
+    def add(self, row: Trace) -> None:
+        for k in self.KEYS:
+            self.rows[k].append(np.asarray(getattr(row, k)))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.stack(v) for k, v in self.rows.items()}
+
+
+def optimize(
+    fitness_fn: Callable,
+    space: SearchSpace,
+    *,
+    n_whales: int = 8,
+    n_iterations: int = 10,
+    seed: int = 0,
+    maximize: bool = True,
+    variant: str = "reference",
+    backend: str = "auto",
+    fitness_with_key: bool = False,
+    run_dir: str | Path | None = None,
+    on_iteration: Callable | None = None,
+) -> Result:
+    """Run the Whale Optimization Algorithm over `space` and return the best point.
+
+    The algorithm is `woa_jax.woa` (variant "reference" by default: the authors' code, one
+    scalar A, C, l, p per whale; paper Eq. 1-8; "per_dimension" reads A, C per dimension).
+    It runs `n_iterations` iterations of `n_whales` evaluations each, so exactly
+    `n_iterations * n_whales` fitness evaluations; iteration 0 evaluates the initial random
+    population, iterations 1 .. T-1 the moved ones (the reference code's loop).
+
+    Args:
+        fitness_fn: `fitness_fn(values)` (or `fitness_fn(key, values)` with
+            `fitness_with_key`) where `values` maps each dimension name to an array [N] of
+            decoded values (Integer dims as int32); returns fitness [N]. On the jax path the
+            arrays are JAX (traced), on the host path NumPy.
+        space: the `SearchSpace` (encoded to the unit box for the optimiser).
+        n_whales, n_iterations, seed: population size N, iterations T, PRNG seed.
+        maximize: maximise (True) or minimise the fitness; NaN/inf count as worst.
+        variant: "reference" or "per_dimension".
+        backend: "jax" (whole run one jitted `lax.scan`; per-iteration jitted steps when
+            `run_dir` or `on_iteration` is given), "host" (Python ask/tell loop, for
+            fitness that runs outside JAX, e.g. TORCS), or "auto": "jax" when `fitness_fn`
+            traces under `jax.eval_shape`, else "host". Pass "host" explicitly for fitness
+            functions with side effects (auto calls them once with abstract values).
+        fitness_with_key: pass a fresh key per iteration, `fold_in`-derived from seed and t
+            (the same on both paths and on resume).
+        run_dir: checkpoint the state atomically after every iteration and resume from it
+            (refused, naming the setting, if the saved settings differ; `backend` may
+            differ). A finished run returns without evaluating.
+        on_iteration: `on_iteration(t, values, fitness, state)`, called after iteration t's
+            evaluation and tell, before its checkpoint is written (so after a kill it may be
+            called again for the same t on resume: write idempotently).
+
+    Returns:
+        `Result` with the best decoded values, best fitness, history, evaluation count and
+        per-dimension `at_bound` flags (a `BoundWarning` is issued when any is set).
+
+    Raises:
+        ValueError: bad arguments, wrong fitness shape, or a run_dir with other settings.
+    """
+    if not isinstance(space, SearchSpace):
+        raise ValueError(f"space must be a SearchSpace, got {type(space).__name__}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if not isinstance(seed, int | np.integer) or isinstance(seed, bool):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    params = woa.make_params(
+        np.zeros(space.n_dims),
+        np.ones(space.n_dims),
+        n_whales=n_whales,
+        n_iterations=n_iterations,
+        variant=variant,
+        maximize=maximize,
+    )
+    settings = _settings(space, n_whales, n_iterations, int(seed), maximize, variant,
+                         fitness_with_key)
+    box_fitness = _box_fitness(fitness_fn, space, fitness_with_key)
+    if backend == "auto":
+        backend = "jax" if _traces_in_jax(box_fitness, params, fitness_with_key) else "host"
+
+    init_key, loop_key = seed_keys(int(seed))
+    state = woa.init(init_key, params)
+    saved = None
+    if run_dir is not None:
+        checkpoint.check_or_write_settings(Path(run_dir), settings)
+        saved = checkpoint.load(Path(run_dir))
+        if saved is not None:
+            state = serialization.from_state_dict(state, saved["state"])
+            state = jax.tree.map(jnp.asarray, state)
+
+    if backend == "jax" and run_dir is None and on_iteration is None:
+        run = jax.jit(make_run(box_fitness, params, fitness_with_key=fitness_with_key))
+        state, trace = run(jax.random.PRNGKey(int(seed)))
+        hist = {k: np.asarray(getattr(trace, k)) for k in _Recorder.KEYS}
+    else:
+        hist = _loop(fitness_fn, box_fitness, space, params, state, loop_key, backend,
+                     fitness_with_key, run_dir, on_iteration, saved)
+        state = hist.pop("state")
+    return _result(space, params, state, hist, backend, settings)
+
+
+def _loop(fitness_fn, box_fitness, space, params, state, loop_key, backend, with_key,
+          run_dir, on_iteration, saved) -> dict:
+    """Iterate from state.iteration to T (host fitness or jitted jax steps)."""
+    rec = _Recorder(saved["history"] if saved else None)
+    decode = jax.jit(space.decode)
+    if backend == "jax":
+        step = jax.jit(make_step(box_fitness, params, fitness_with_key=with_key))
+    ask, tell = jax.jit(woa.ask), jax.jit(woa.tell)
+    for t in range(int(state.iteration), params.n_iterations):
+        if backend == "jax":
+            state, row = step(state, loop_key, t)
+            values = _to_numpy(decode(row.positions), space.names)
+        else:
+            ask_key, tell_key, fit_key = iteration_keys(loop_key, t)
+            x, state = ask(ask_key, state, params)
+            values = _to_numpy(decode(x), space.names)
+            f = fitness_fn(fit_key, values) if with_key else fitness_fn(values)
+            f = _check_fitness(f, params.n_whales)
+            state = tell(tell_key, x, f, state, params)
+            row = Trace(x, f, state.leader_position, state.leader_score)
+        rec.add(row)
+        if on_iteration is not None:
+            on_iteration(t, values, np.asarray(row.fitness), state)
+        if run_dir is not None:
+            checkpoint.save(Path(run_dir), serialization.to_state_dict(state), rec.arrays())
+    out = rec.arrays()
+    out["state"] = state
+    return out
+
+
+def _to_numpy(values: Mapping[str, Any], names=None) -> dict[str, np.ndarray]:
+    """NumPy copies, in `names` order (jit returns dicts sorted by key)."""
+    return {k: np.array(values[k]) for k in (names or values)}
+
+
+def _check_fitness(f: Any, n: int) -> jax.Array:
+    arr = np.asarray(f, dtype=np.float32)
+    if arr.size != n:
+        raise ValueError(f"fitness_fn must return one fitness per whale, shape [{n}], got "
+                         f"{arr.shape}")
+    return jnp.asarray(arr.reshape(n))
+
+
+def _result(space, params, state, hist, backend, settings) -> Result:
+    decode = jax.jit(space.decode)
+    best_pos = np.asarray(state.leader_position)
+    best = {k: v.item() for k, v in _to_numpy(decode(best_pos), space.names).items()}
+    best_fitness = float(woa.from_score(state.leader_score, params.maximize))
+    leader_fit = np.asarray(woa.from_score(jnp.asarray(hist["leader_score"]), params.maximize))
+    history = History(
+        positions=hist["positions"],
+        values=_to_numpy(decode(hist["positions"]), space.names),
+        fitness=hist["fitness"],
+        leader_position=hist["leader_position"],
+        leader_values=_to_numpy(decode(hist["leader_position"]), space.names),
+        leader_fitness=leader_fit,
+    )
+    flags = space.at_bound(best_pos, BOUND_TOL)
+    msg = _bound_warning(space, best_pos, best, flags)
+    if not np.isfinite(best_fitness):
+        msg = "no whale returned a finite fitness; the best values are the box centre"
+        warnings.warn(msg, RuntimeWarning, stacklevel=3)
+    elif msg:
+        warnings.warn(msg, BoundWarning, stacklevel=3)
+    return Result(
+        best=best,
+        best_fitness=best_fitness,
+        best_position=best_pos,
+        history=history,
+        n_evaluations=int(state.n_evaluations),
+        n_iterations=params.n_iterations,
+        at_bound=flags,
+        warning=msg,
+        backend=backend,
+        state=state,
+        settings=settings,
+    )
