@@ -40,9 +40,9 @@ class HParams:
                ) -> HParams:
         """Build HParams with canonical dtypes (f32, batch_size i32) and a whale axis."""
         f = lambda x: jnp.atleast_1d(jnp.asarray(x, dtype=jnp.float32))  # noqa: E731
-        bs = np.asarray(batch_size)
-        if np.issubdtype(bs.dtype, np.floating):
-            bs = np.rint(bs)
+        bs = jnp.asarray(batch_size)
+        if jnp.issubdtype(bs.dtype, jnp.floating):
+            bs = jnp.rint(bs)
         hp = cls(f(actor_lr), f(critic_lr), f(gamma), f(tau),
                  jnp.atleast_1d(jnp.asarray(bs, dtype=jnp.int32)))
         n = {x.shape for x in (hp.actor_lr, hp.critic_lr, hp.gamma, hp.tau, hp.batch_size)}
