@@ -1,0 +1,363 @@
+"""The experiment's configuration: presets, TOML files, flags, validation, resume checks.
+
+One flat, frozen `ExperimentConfig` holds every knob of the paper's protocol (Section 5).
+It is resolved from, in increasing priority: the preset's defaults, a TOML file, and the
+command-line flags. `validate` rejects bad input before any training, with a message that
+names the option and the allowed values.
+
+Presets (see `PRESETS`):
+
+- ``smoke``: every stage and artefact in under two minutes on a 2-core CPU. Tiny networks
+  (32 units, not Table 3's 300/600), 2 whales, 1 WOA iteration, a few short episodes.
+  It proves the plumbing, not learning.
+- ``quick`` (the default): a run on a 2-core CPU that shows real learning in well under an
+  hour; its budget was picked from measured throughput (see docs/notes/issue-5.md).
+- ``paper``: Section 5.2 exactly: 8 whales, 10 iterations, 2000 episodes of at most 100,000
+  steps, Table 3 networks (300/300 actor, 600/600 critic), a 100,000-transition buffer,
+  validation for 10 episodes of at most 10,000 steps. Meant for a GPU or a cluster.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+BACKENDS = ("jaxsim", "torcs")
+SPACES = ("wide", "paper")
+NOISES = ("torcs", "lillicrap")
+PRESET_NAMES = ("smoke", "quick", "paper")
+SHIPPED_TRACKS = ("aalborg", "alpine-1")
+# Options that do not change results; they may differ on --resume.
+NON_RESULT_KEYS = ("run_dir", "checkpoint_every_s", "progress")
+
+
+class ConfigError(ValueError):
+    """Bad experiment configuration; the message names the option and the allowed values."""
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Every knob of the WOA-tunes-DDPG protocol (paper Sections 4.3 and 5)."""
+
+    preset: str = "quick"
+    backend: str = "jaxsim"
+    validate_backend: str = ""  # "" = same as backend
+    train_track: str = "aalborg"
+    val_track: str = "alpine-1"
+    space: str = "wide"
+    n_whales: int = 8
+    n_iterations: int = 10
+    episodes: int = 2000
+    max_steps: int = 100_000
+    total_steps: int = 0  # 0 = the paper's budget form (episodes); > 0 = steps per whale
+    val_episodes: int = 10
+    val_max_steps: int = 10_000
+    n_seeds: int = 3
+    seed: int = 0
+    actor_hidden: tuple[int, ...] = (300, 300)
+    critic_hidden: tuple[int, ...] = (600, 600)
+    noise: str = "torcs"
+    buffer_size: int = 100_000
+    warmup_steps: int = 1_000
+    chunk_steps: int = 1_000
+    checkpoint_every_s: float = 60.0
+    run_dir: str = ""  # "" = runs/<preset>-<timestamp>
+    progress: bool = True
+    ddpg: dict[str, Any] = field(default_factory=dict)  # extra DDPGConfig fields
+
+    def replace(self, **changes: Any) -> ExperimentConfig:
+        """A copy with some fields changed (configs are never mutated)."""
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def resolved_validate_backend(self) -> str:
+        """The backend the validation runs on."""
+        return self.validate_backend or self.backend
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (tuples as lists) for TOML/JSON."""
+        out = dataclasses.asdict(self)
+        for k, v in out.items():
+            if isinstance(v, tuple):
+                out[k] = list(v)
+        return out
+
+
+HELP = {
+    "preset": "smoke | quick | paper: the budget to start from (flags override it)",
+    "backend": "jaxsim (pure-JAX car, default) | torcs (real TORCS, needs the robot)",
+    "validate_backend": "backend of the validation runs; default: the training backend",
+    "train_track": "training track (paper: aalborg); a shipped name or a TORCS track XML path",
+    "val_track": "validation track (paper: alpine-1); a shipped name or a track XML path",
+    "space": "search space: wide (default: holds the reference and the paper's optimum) | "
+    "paper (Table 2 exactly)",
+    "n_whales": "WOA population size (paper: 8)",
+    "n_iterations": "WOA iterations (paper: 10)",
+    "episodes": "training episodes per whale (paper: 2000)",
+    "max_steps": "maximum steps of a training episode (paper: 100000)",
+    "total_steps": "if > 0: train each whale for exactly this many env steps instead of "
+    "`episodes` episodes (0 = the paper's episode budget)",
+    "val_episodes": "greedy validation episodes per agent (paper: 10)",
+    "val_max_steps": "maximum steps of a validation episode (paper: 10000)",
+    "n_seeds": "seeds of the final best-vs-reference trainings (paper: 1)",
+    "seed": "master seed (WOA, trainings and validations derive from it)",
+    "actor_hidden": "actor hidden widths, comma separated (Table 3: 300,300)",
+    "critic_hidden": "critic hidden widths, comma separated (Table 3: 600,600)",
+    "noise": "OU exploration noise: torcs (default; the DDPG-on-TORCS code the paper follows: "
+    "steer (0.6, 0, 0.3), accel (1, 0.5, 0.1), brake (1, -0.1, 0.05)) | lillicrap "
+    "(theta 0.15, sigma 0.2, mu 0)",
+    "buffer_size": "replay buffer capacity per whale (paper: 100000)",
+    "warmup_steps": "env steps per whale before learning starts",
+    "chunk_steps": "env steps per jitted training chunk (progress and checkpoint grain)",
+    "checkpoint_every_s": "seconds between mid-training checkpoints (0: after every chunk)",
+    "run_dir": "run directory (default runs/<preset>-<timestamp>)",
+    "progress": "show the live progress display",
+}
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # Plumbing only: tiny networks, every artefact in < 2 min on 2 cores.
+    "smoke": dict(
+        n_whales=2,
+        n_iterations=1,
+        episodes=2,
+        max_steps=60,
+        val_episodes=2,
+        val_max_steps=80,
+        n_seeds=1,
+        actor_hidden=(32, 32),
+        critic_hidden=(32, 32),
+        buffer_size=1_000,
+        warmup_steps=40,
+        chunk_steps=40,
+        checkpoint_every_s=0.0,
+    ),
+    # Real learning in well under an hour on a shared 2-core CPU (see docs/notes/issue-5.md).
+    "quick": dict(
+        n_whales=4,
+        n_iterations=3,
+        episodes=8,
+        max_steps=1_000,
+        val_episodes=10,
+        val_max_steps=2_000,
+        n_seeds=3,
+        actor_hidden=(300, 300),
+        critic_hidden=(600, 600),
+        buffer_size=20_000,
+        warmup_steps=500,
+        chunk_steps=500,
+        checkpoint_every_s=60.0,
+    ),
+    # Section 5.2 exactly (one WOA run: 8 whales x 10 iterations x 2000 episodes).
+    "paper": dict(
+        n_whales=8,
+        n_iterations=10,
+        episodes=2000,
+        max_steps=100_000,
+        val_episodes=10,
+        val_max_steps=10_000,
+        n_seeds=3,
+        actor_hidden=(300, 300),
+        critic_hidden=(600, 600),
+        buffer_size=100_000,
+        warmup_steps=1_000,
+        chunk_steps=2_000,
+        checkpoint_every_s=300.0,
+    ),
+}
+
+FIELD_NAMES = tuple(f.name for f in fields(ExperimentConfig))
+_TUPLE_FIELDS = {"actor_hidden", "critic_hidden"}
+
+
+def _coerce(name: str, value: Any) -> Any:
+    """Turn a TOML/flag value into the field's type, or raise ConfigError naming it."""
+    default = getattr(ExperimentConfig(), name)
+    try:
+        if name in _TUPLE_FIELDS:
+            if isinstance(value, str):
+                value = [v for v in value.replace(" ", "").split(",") if v]
+            if not isinstance(value, list | tuple):
+                raise TypeError
+            return tuple(_strict_int(v) for v in value)
+        if name == "ddpg":
+            if not isinstance(value, dict):
+                raise TypeError
+            return dict(value)
+        if isinstance(default, bool):
+            if isinstance(value, str):
+                if value.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                    raise TypeError
+                return value.lower() in ("true", "1", "yes")
+            if not isinstance(value, bool):
+                raise TypeError
+            return value
+        if isinstance(default, int):
+            return _strict_int(value)
+        if isinstance(default, float):
+            if isinstance(value, bool):
+                raise TypeError
+            return float(value)
+        if not isinstance(value, str):
+            raise TypeError
+        return value
+    except (TypeError, ValueError) as err:
+        kind = "comma-separated integers" if name in _TUPLE_FIELDS else type(default).__name__
+        raise ConfigError(f"option {name!r}: expected {kind}, got {value!r}") from err
+
+
+def _strict_int(v: Any) -> int:
+    if isinstance(v, bool):
+        raise TypeError
+    if isinstance(v, float):
+        if not v.is_integer():
+            raise ValueError
+        return int(v)
+    return int(v)
+
+
+def load_toml(path: str | os.PathLike) -> dict[str, Any]:
+    """Options from a TOML file: top-level keys named like the flags, plus a [ddpg] table."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"option 'config': no such file {str(p)!r}")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"option 'config': {str(p)!r} is not valid TOML: {err}") from err
+    unknown = sorted(set(data) - set(FIELD_NAMES))
+    if unknown:
+        raise ConfigError(
+            f"option 'config': unknown key(s) {unknown} in {str(p)!r}; "
+            f"allowed: {', '.join(FIELD_NAMES)}"
+        )
+    return data
+
+
+def resolve(preset: str | None = None, *layers: dict[str, Any]) -> ExperimentConfig:
+    """Preset defaults, then each layer of options (TOML, flags) on top; validated.
+
+    Args:
+      preset: smoke | quick | paper (a layer's own ``preset`` key wins over it).
+      layers: dicts of option name -> value, later ones win; ``None`` values are skipped.
+    Returns:
+      The validated config.
+    """
+    merged: dict[str, Any] = {}
+    for layer in layers:
+        merged.update({k: v for k, v in layer.items() if v is not None})
+    name = merged.pop("preset", None) or preset or "quick"
+    if name not in PRESETS:
+        raise ConfigError(f"option 'preset': unknown preset {name!r}; allowed: "
+                          f"{', '.join(PRESET_NAMES)}")
+    values: dict[str, Any] = dict(PRESETS[name])
+    for k, v in merged.items():
+        if k not in FIELD_NAMES:
+            raise ConfigError(f"unknown option {k!r}; allowed: {', '.join(FIELD_NAMES)}")
+        values[k] = _coerce(k, v)
+    cfg = ExperimentConfig(preset=name, **values)
+    validate(cfg)
+    return cfg
+
+
+def _choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ConfigError(f"option {name!r}: {value!r} is not allowed; allowed: "
+                          f"{', '.join(allowed)}")
+
+
+def _track_ok(name: str, value: str) -> None:
+    if value in SHIPPED_TRACKS or (value.endswith(".xml") and Path(value).is_file()):
+        return
+    raise ConfigError(
+        f"option {name!r}: unknown track {value!r}; allowed: {', '.join(SHIPPED_TRACKS)} "
+        "or the path of an existing TORCS track .xml file"
+    )
+
+
+def _positive(cfg: ExperimentConfig, names: tuple[str, ...], minimum: int = 1) -> None:
+    for n in names:
+        v = getattr(cfg, n)
+        if v < minimum:
+            raise ConfigError(f"option {n!r}: must be an integer >= {minimum}, got {v}")
+
+
+def validate(cfg: ExperimentConfig) -> None:
+    """Raise ConfigError, naming the option and the allowed values, for impossible input."""
+    _choice("preset", cfg.preset, PRESET_NAMES)
+    _choice("backend", cfg.backend, BACKENDS)
+    if cfg.validate_backend:
+        _choice("validate_backend", cfg.validate_backend, BACKENDS)
+    _choice("space", cfg.space, SPACES)
+    _choice("noise", cfg.noise, NOISES)
+    _track_ok("train_track", cfg.train_track)
+    _track_ok("val_track", cfg.val_track)
+    _positive(cfg, ("n_whales",), 2)
+    _positive(cfg, ("n_iterations", "episodes", "max_steps", "val_episodes", "val_max_steps",
+                    "n_seeds", "buffer_size", "chunk_steps"))
+    _positive(cfg, ("warmup_steps", "seed", "total_steps"), 0)
+    if len(cfg.critic_hidden) != 2:
+        raise ConfigError(f"option 'critic_hidden': needs exactly two widths (the action "
+                          f"enters the second layer), got {cfg.critic_hidden}")
+    for n in _TUPLE_FIELDS:
+        widths = getattr(cfg, n)
+        if not widths or any(w < 1 for w in widths):
+            raise ConfigError(f"option {n!r}: needs one or more widths >= 1, got {widths}")
+    if cfg.checkpoint_every_s < 0:
+        raise ConfigError("option 'checkpoint_every_s': must be >= 0 (0 = every chunk)")
+    per_training = training_steps_max(cfg)
+    if cfg.warmup_steps >= per_training:
+        raise ConfigError(
+            f"option 'warmup_steps': {cfg.warmup_steps} >= the whole training budget "
+            f"({per_training} env steps per whale); no learning would happen; allowed: "
+            f"warmup_steps < {per_training}"
+        )
+    if cfg.buffer_size < 512:
+        raise ConfigError(f"option 'buffer_size': {cfg.buffer_size} is smaller than the largest "
+                          "batch size of the search spaces (512); allowed: >= 512")
+
+
+def diff(stored: dict[str, Any], requested: dict[str, Any]) -> list[str]:
+    """Keys (results-changing ones only) whose values differ between two config dicts."""
+    keys = sorted((set(stored) | set(requested)) - set(NON_RESULT_KEYS))
+    return [k for k in keys if _norm(stored.get(k)) != _norm(requested.get(k))]
+
+
+def _norm(v: Any) -> Any:
+    return list(v) if isinstance(v, tuple) else v
+
+
+def from_dict(data: dict[str, Any]) -> ExperimentConfig:
+    """Rebuild a config from `to_dict` output (as stored in a run dir)."""
+    values = {k: _coerce(k, v) for k, v in data.items() if k != "preset"}
+    cfg = ExperimentConfig(preset=data.get("preset", "quick"), **values)
+    validate(cfg)
+    return cfg
+
+
+def training_steps_max(cfg: ExperimentConfig) -> int:
+    """Upper bound of one whale's env steps in one training."""
+    return cfg.total_steps if cfg.total_steps > 0 else cfg.episodes * cfg.max_steps
+
+
+def budget(cfg: ExperimentConfig) -> dict[str, int]:
+    """Upper bounds of the run's work: trainings, env steps and agent updates."""
+    n_train_search = cfg.n_whales * cfg.n_iterations  # iteration 0 = initial population
+    n_train_final = 2 * cfg.n_seeds
+    per_training = training_steps_max(cfg)
+    trainings = n_train_search + n_train_final
+    train_steps = trainings * per_training
+    val_steps = n_train_final * cfg.val_episodes * cfg.val_max_steps
+    updates = trainings * max(per_training - cfg.warmup_steps, 0)
+    return dict(
+        trainings=trainings,
+        search_trainings=n_train_search,
+        final_trainings=n_train_final,
+        train_env_steps_max=train_steps,
+        val_env_steps_max=val_steps,
+        updates_max=updates,
+    )

@@ -1,0 +1,123 @@
+"""Live progress of a run: a rich display on a terminal, plain log lines elsewhere.
+
+Shows the phase (search iteration i/T, final trainings, validation), each whale's training
+progress, the best fitness so far, the run's overall progress and the ETA.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+
+class RunProgress:
+    """Progress of the whole run in units of trainings (a whale's share of its budget).
+
+    Args:
+      total: the run's number of trainings (search and final), the ETA's denominator.
+      enabled: draw anything at all.
+      console: a rich Console (default: stderr).
+      log_every_s: seconds between plain log lines when not on a terminal.
+    """
+
+    def __init__(self, total: int, enabled: bool = True, console: Console | None = None,
+                 log_every_s: float = 15.0):
+        self.console = console or Console(stderr=True)
+        self.enabled = enabled
+        self.live = enabled and self.console.is_terminal
+        self.total = max(int(total), 1)
+        self.done = 0.0  # finished trainings
+        self.current = 0.0  # share of the trainings in flight
+        self.phase_name = ""
+        self.whales = ""
+        self.best = float("nan")
+        self.log_every_s = log_every_s
+        self._last_log = 0.0
+        self._t0 = time.monotonic()
+        self._progress: Progress | None = None
+        self._task = None
+
+    def __enter__(self) -> RunProgress:
+        if self.live:
+            self._progress = Progress(
+                TextColumn("[bold]{task.fields[phase]}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("trainings  best fitness {task.fields[best]}"),
+                TimeElapsedColumn(),
+                TextColumn("ETA"),
+                TimeRemainingColumn(),
+                TextColumn("\n  whales: {task.fields[whales]}"),
+                console=self.console,
+                refresh_per_second=4,
+            )
+            self._progress.__enter__()
+            self._task = self._progress.add_task("run", total=self.total, phase="", best="-",
+                                                 whales="")
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._progress is not None:
+            self._progress.__exit__(*exc)
+            self._progress = None
+
+    def phase(self, name: str) -> None:
+        """Start a phase (its name is shown)."""
+        self.phase_name = name
+        self.whales = ""
+        self._draw(force=True)
+
+    def add_done(self, n: float) -> None:
+        """Count n trainings as finished (also those reused on resume)."""
+        self.done += n
+        self.current = 0.0
+        self._draw(force=True)
+
+    def update(self, whale_fraction: Any) -> None:
+        """Each in-flight whale's fraction of its training budget."""
+        fr = np.asarray(whale_fraction, float).ravel()
+        self.current = float(fr.sum())
+        self.whales = " ".join(f"{100 * f:3.0f}%" for f in fr)
+        self._draw()
+
+    def set_best(self, best: float) -> None:
+        """The best fitness found so far."""
+        self.best = float(best)
+        self._draw(force=True)
+
+    def message(self, text: str) -> None:
+        """A line above the display (or to the log)."""
+        if self.enabled:
+            self.console.print(text)
+
+    def _draw(self, force: bool = False) -> None:
+        if not self.enabled:
+            return
+        best = f"{self.best:.4g}" if np.isfinite(self.best) else "-"
+        if self._progress is not None:
+            self._progress.update(self._task, completed=min(self.done + self.current, self.total),
+                                  phase=self.phase_name, best=best, whales=self.whales)
+            return
+        now = time.monotonic()
+        if not force and now - self._last_log < self.log_every_s:
+            return
+        self._last_log = now
+        el = now - self._t0
+        frac = min((self.done + self.current) / self.total, 1.0)
+        eta = el / frac * (1 - frac) if frac > 0.01 and self.done + self.current > 0 else None
+        eta_s = f"{eta:.0f}s" if eta is not None else "?"
+        print(f"[{el:6.0f}s] {self.phase_name} | {self.done + self.current:.2f}/{self.total} "
+              f"trainings | best {best} | ETA ~{eta_s} (this session) | whales {self.whales}",
+              file=sys.stderr, flush=True)

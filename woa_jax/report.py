@@ -1,0 +1,242 @@
+"""The run directory's tables and report: paper Tables 5 and 6 (Markdown + CSV), whale
+records (JSON + CSV) and `report.md`, all computed from the run's `result.json` dict."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HP_NAMES = ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")
+HP_LABELS = {
+    "actor_lr": "α_actor",
+    "critic_lr": "α_critic",
+    "gamma": "γ",
+    "tau": "τ",
+    "batch_size": "Batch size",
+}
+# Lillicrap et al. (2016), the paper's reference set (Table 5).
+REFERENCE_HP = {"actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 1e-3, "batch_size": 64}
+SETS = ("reference", "optimised")
+
+
+def fmt(v: Any) -> str:
+    """A number as the paper writes it (ints plain, small floats in e-notation)."""
+    if isinstance(v, str):
+        return v
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    v = float(v)
+    if not math.isfinite(v):
+        return str(v)
+    if v != 0 and (abs(v) < 1e-2 or abs(v) >= 1e5):
+        return f"{v:.3g}".replace("e-0", "e-").replace("e+0", "e+")
+    return f"{v:.4g}"
+
+
+def markdown_table(header: list[str], rows: list[list[Any]]) -> str:
+    """A GitHub-flavoured Markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(fmt(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def csv_text(header: list[str], rows: list[list[Any]]) -> str:
+    """CSV with full-precision numbers."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for row in rows:
+        w.writerow([repr(float(c)) if isinstance(c, float) else c for c in row])
+    return buf.getvalue()
+
+
+def table5(result: dict[str, Any]) -> tuple[list[str], list[list[Any]]]:
+    """Paper Table 5: reference vs optimised hyperparameters, with the search range."""
+    best = result["search"]["best_values"]
+    bounds = result["search"].get("bounds", {})
+    at_bound = result["search"].get("at_bound", {})
+    header = ["hyperparameter", "Reference value", "Optimized value", "search range", "at bound"]
+    rows = []
+    for n in HP_NAMES:
+        lo_hi = bounds.get(n)
+        rng = f"[{fmt(lo_hi[0])}, {fmt(lo_hi[1])}]" if lo_hi else ""
+        opt = int(best[n]) if n == "batch_size" else float(best[n])
+        rows.append([HP_LABELS[n], REFERENCE_HP[n], opt, rng, bool(at_bound.get(n, False))])
+    return header, rows
+
+
+def validation_arrays(result: dict[str, Any], which: str) -> dict[str, np.ndarray]:
+    """All validation episodes of one hyperparameter set, over its seeds, flattened."""
+    runs = result["final"][which]["runs"]
+    keys = ("episode_reward", "episode_steps", "episode_distance", "mean_reward_per_step")
+    return {k: np.concatenate([np.asarray(r["validation"][k], float) for r in runs]) for k in keys}
+
+
+def table6(result: dict[str, Any]) -> tuple[list[str], list[list[Any]]]:
+    """Paper Table 6: max/min mean gain, distance and total reward over the validation runs.
+
+    "Mean gain" is an episode's mean reward per step; each set is validated over
+    n_seeds x val_episodes greedy episodes. Means are added for context.
+    """
+    header = [
+        "Hyperparameter set", "runs",
+        "Max mean gain", "Min mean gain",
+        "Max travel distance (m)", "Min travel distance (m)",
+        "Max total rewards", "Min total rewards",
+        "Mean total rewards", "Mean travel distance (m)", "Mean steps",
+    ]
+    rows = []
+    for which in SETS:
+        a = validation_arrays(result, which)
+        g, d, r = a["mean_reward_per_step"], a["episode_distance"], a["episode_reward"]
+        rows.append([
+            which, len(r),
+            float(g.max()), float(g.min()), float(d.max()), float(d.min()),
+            float(r.max()), float(r.min()), float(r.mean()), float(d.mean()),
+            float(a["episode_steps"].mean()),
+        ])
+    return header, rows
+
+
+def write_table(out_dir: Path, name: str, header: list[str], rows: list[list[Any]]) -> None:
+    """`name`.md and `name`.csv in out_dir."""
+    (out_dir / f"{name}.md").write_text(markdown_table(header, rows))
+    (out_dir / f"{name}.csv").write_text(csv_text(header, rows))
+
+
+RECORD_COLUMNS = ["iteration", "whale", *HP_NAMES, "fitness", "status", "episodes",
+                  "env_steps", "mean_episode_reward", "last_episode_reward"]
+
+
+def write_records(out_dir: Path, records: list[dict[str, Any]]) -> None:
+    """Every whale's record: whales.json (with learning curves) and whales.csv (one row each)."""
+    (out_dir / "whales.json").write_text(json.dumps(records, indent=1, default=_json_default))
+    rows = []
+    for r in records:
+        rew = np.asarray(r["episode_reward"], float)
+        rows.append([
+            r["iteration"], r["whale"], *[r["hparams"][n] for n in HP_NAMES], r["fitness"],
+            r["status"], len(rew), int(np.sum(r["episode_steps"])),
+            float(rew.mean()) if rew.size else float("nan"),
+            float(rew[-1]) if rew.size else float("nan"),
+        ])
+    (out_dir / "whales.csv").write_text(csv_text(RECORD_COLUMNS, rows))
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON-serialisable: {type(o)}")
+
+
+def verdict(result: dict[str, Any]) -> str:
+    """A plain sentence: did the optimised set beat the reference on validation reward?"""
+    opt = validation_arrays(result, "optimised")["episode_reward"]
+    ref = validation_arrays(result, "reference")["episode_reward"]
+    n_seeds = len(result["final"]["optimised"]["runs"])
+    better = opt.mean() > ref.mean()
+    word = "higher" if better else "not higher"
+    return (
+        f"On the validation track the WOA-optimised hyperparameters reached a mean total reward "
+        f"of {fmt(float(opt.mean()))} per episode against {fmt(float(ref.mean()))} for the "
+        f"reference set ({len(opt)} vs {len(ref)} greedy episodes over {n_seeds} training "
+        f"seed(s)): the optimised set's mean is {word}. No significance test is made here; "
+        "with few seeds such a difference may well be noise."
+    )
+
+
+def at_bound_warning(result: dict[str, Any]) -> str:
+    """The search-range warning, or an empty string."""
+    names = [n for n, v in result["search"].get("at_bound", {}).items() if v]
+    if not names:
+        return ""
+    return (
+        "**Warning: search-range problem.** The best whale sits within 1 % of a bound of the "
+        f"search space for: {', '.join(names)}. The optimum may lie outside the range searched "
+        "(the paper's own Table 5 optimum lies outside its Table 2 ranges); widen the space "
+        "(`--space wide`) or the bound and search again."
+    )
+
+
+FIGURES = [
+    ("fig4_train_reward.png", "Fig. 4: best whale's training reward per episode"),
+    ("fig5_train_steps.png", "Fig. 5: best whale's training steps per episode"),
+    ("fig7_validation.png", "Fig. 7: validation reward and steps per episode, "
+     "optimised vs reference"),
+    ("convergence.png", "WOA convergence: best fitness per iteration"),
+    ("whale_positions.png", "Whales' positions per iteration"),
+]
+
+
+def write_report(out_dir: Path, result: dict[str, Any]) -> None:
+    """Tables, records and report.md in out_dir, from the result dict."""
+    h5, r5 = table5(result)
+    h6, r6 = table6(result)
+    write_table(out_dir, "table5", h5, r5)
+    write_table(out_dir, "table6", h6, r6)
+    write_records(out_dir, result["records"])
+    (out_dir / "report.md").write_text(report_markdown(result, h5, r5, h6, r6))
+
+
+def report_markdown(result: dict[str, Any], h5, r5, h6, r6) -> str:
+    """The text of report.md."""
+    cfg = result["config"]
+    s = result["search"]
+    t = result.get("timing", {})
+    m = result.get("machine", {})
+    lines = [
+        f"# WOA-tuned DDPG: run report ({cfg['preset']} preset)",
+        "",
+        f"Command: `{result.get('command', 'python -m woa_jax.run')}`",
+        "",
+        f"Backend {cfg['backend']} (validation: {cfg.get('validate_backend') or cfg['backend']}),"
+        f" training track {cfg['train_track']}, validation track {cfg['val_track']}, "
+        f"search space `{cfg['space']}`. {cfg['n_whales']} whales x {cfg['n_iterations']} "
+        f"iterations ({s.get('n_evaluations', '?')} trainings in the search), "
+        f"{cfg['episodes']} episodes of at most {cfg['max_steps']} steps per training; "
+        f"networks actor {cfg['actor_hidden']}, critic {cfg['critic_hidden']}; "
+        f"final trainings over {cfg['n_seeds']} seed(s), each validated greedily for "
+        f"{cfg['val_episodes']} episodes of at most {cfg['val_max_steps']} steps.",
+        "",
+        f"Wall time: {fmt(t.get('total_s', float('nan')))} s in total (search "
+        f"{fmt(t.get('search_s', float('nan')))} s, final trainings "
+        f"{fmt(t.get('final_s', float('nan')))} s, validation "
+        f"{fmt(t.get('validation_s', float('nan')))} s; summed over sessions if resumed).",
+        "",
+        "## Result",
+        "",
+        verdict(result),
+        "",
+        f"Best fitness of the search (accumulated training reward): {fmt(s['best_fitness'])}.",
+        "",
+    ]
+    warn = at_bound_warning(result)
+    if warn:
+        lines += [warn, ""]
+    lines += ["## Table 5: reference vs optimised hyperparameters", "", markdown_table(h5, r5)]
+    lines += ["## Table 6: validation over all runs (mean gain = mean reward per step)", "",
+              markdown_table(h6, r6)]
+    lines += ["## Figures", ""]
+    lines += [f"![{cap}]({name})\n\n*{cap}*\n" for name, cap in FIGURES]
+    lines += ["## Files", "",
+              "- `config.toml`: the resolved configuration (rerun with `--config`)",
+              "- `table5.md/.csv`, `table6.md/.csv`: the tables above",
+              "- `whales.json` (with learning curves) and `whales.csv`: every whale's record",
+              "- `result.json`: everything this report is made from",
+              ""]
+    lines += ["## Seeds", ""] + [f"- {k}: {v}" for k, v in result.get("seeds", {}).items()]
+    lines += ["", "## Versions and machine", ""]
+    lines += [f"- {k}: {v}" for k, v in m.items()]
+    return "\n".join(lines) + "\n"
