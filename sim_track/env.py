@@ -1,0 +1,225 @@
+"""The functional single-car env (gymnax 1.0 shape) on a real TORCS track.
+
+    env = SimTrackEnv()
+    params = env.default_params(track="aalborg", max_steps=10_000)
+    obs, state = env.reset(key, params)
+    obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
+
+Everything is a pure function of arrays: jit it, vmap it over keys, params or tracks
+(``stack_params``). ``step`` auto-resets: when ``terminated | truncated`` the returned obs and
+state are a fresh start's; ``info["terminal_obs"]`` is the observation before any reset.
+
+Terminated: off the road (|trackPos| > 1), facing backwards (cos(angle) < 0), or no
+progress (speedX * cos(angle) below ``min_progress_kmh`` for ``no_progress_steps``
+consecutive steps; 0 disables it). Truncated: ``max_steps`` steps reached (and not
+terminated). Starts: at rest, centred, on the start line, or with ``random_start`` on one of
+``n_starts`` evenly spaced points of the centreline, drawn uniformly at each reset; the
+start observations are precomputed in ``EnvParams`` so a reset costs no ray casting.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from sim_track import obs as obs_lib
+from sim_track.car import CarParams, CarState, car_at_rest, car_step, default_car
+from sim_track.sensors import centreline_pose, localise, rangefinders, wrap_angle
+from sim_track.tracks import Track, load_track, pad_track
+
+MS_TO_KMH = 3.6
+
+
+@struct.dataclass
+class EnvParams:
+    """Everything that may differ between envs: track, car, sensors, rules, start table."""
+
+    track: Track
+    car: CarParams
+    rangefinder_angles: jax.Array  # [R] rad, car-relative, + left
+    dt: jax.Array
+    max_steps: jax.Array
+    min_progress_kmh: jax.Array
+    no_progress_steps: jax.Array
+    start_seg: jax.Array  # [K]
+    start_s: jax.Array  # [K]
+    start_pose: jax.Array  # [K, 3] x, y, yaw
+    start_obs: jax.Array  # [K, 29]
+
+
+@struct.dataclass
+class EnvState:
+    """Car state plus where it is on the track and the episode's counters."""
+
+    car: CarState
+    seg: jax.Array
+    s: jax.Array
+    t: jax.Array
+    no_progress: jax.Array
+    distance: jax.Array  # metres raced along the centreline this episode
+
+
+@struct.dataclass
+class Sensors:
+    """The SCR readings (SCR units) of one car."""
+
+    angle: jax.Array
+    track: jax.Array
+    track_pos: jax.Array
+    speed_x: jax.Array
+    speed_y: jax.Array
+    speed_z: jax.Array
+    wheel_spin: jax.Array
+    rpm: jax.Array
+    seg: jax.Array
+    s: jax.Array
+
+
+def read_sensors(track: Track, car: CarState, seg_guess: jax.Array,
+                 angles: jax.Array) -> Sensors:
+    """Localise the car and read the SCR sensors (rays all -1 off the road)."""
+    seg, _, d, s, heading = localise(track, seg_guess, car.x, car.y)
+    half = jnp.where(d >= 0.0, track.half_width_left[seg], track.half_width_right[seg])
+    track_pos = d / half
+    rays = rangefinders(track, seg, car.x, car.y, car.yaw, angles,
+                        obs_lib.RANGEFINDER_RANGE_M)
+    rays = jnp.where(jnp.abs(track_pos) <= 1.0, rays, -1.0)
+    return Sensors(angle=wrap_angle(heading - car.yaw), track=rays, track_pos=track_pos,
+                   speed_x=car.u * MS_TO_KMH, speed_y=car.v * MS_TO_KMH,
+                   speed_z=jnp.zeros_like(car.u), wheel_spin=car.wheel_spin,
+                   rpm=10.0 * car.omega, seg=seg, s=s)
+
+
+def sensors_obs(sn: Sensors) -> jax.Array:
+    """The 29-value observation of ``sim_track.obs`` from SCR readings."""
+    return obs_lib.build_obs(sn.angle, sn.track, sn.track_pos, sn.speed_x, sn.speed_y,
+                             sn.speed_z, sn.wheel_spin, sn.rpm, xp=jnp)
+
+
+def _start_state(params: EnvParams, k: jax.Array) -> EnvState:
+    pose = params.start_pose[k]
+    z = jnp.zeros((), jnp.int32)
+    return EnvState(car=car_at_rest(pose[0], pose[1], pose[2], params.car),
+                    seg=params.start_seg[k], s=params.start_s[k], t=z, no_progress=z,
+                    distance=jnp.zeros((), jnp.float32))
+
+
+@dataclasses.dataclass(frozen=True)
+class SimTrackEnv:
+    """Stateless, hashable env object (static under jit); all data lives in EnvParams."""
+
+    obs_dim: int = obs_lib.OBS_DIM
+    action_dim: int = obs_lib.ACTION_DIM
+
+    def default_params(
+        self,
+        track: str | Track = "aalborg",
+        max_steps: int = 10_000,
+        random_start: bool = False,
+        n_starts: int = 64,
+        rangefinder_angles_deg: Any = obs_lib.DEFAULT_RANGEFINDER_ANGLES_DEG,
+        min_progress_kmh: float = 5.0,
+        no_progress_steps: int = 100,
+        dt: float = 0.02,
+        car: CarParams | None = None,
+    ) -> EnvParams:
+        """Build EnvParams (host side, once): track by name/path or a :class:`Track`."""
+        trk = load_track(track) if isinstance(track, str) else track
+        angles = np.asarray(rangefinder_angles_deg, dtype=np.float64)
+        if angles.ndim != 1 or np.any(np.abs(angles) > 90.0):
+            raise ValueError("rangefinder_angles_deg: a 1-D sequence of angles in [-90, 90] "
+                             f"degrees, got {angles!r}")
+        if n_starts < 1 or max_steps < 1:
+            raise ValueError(f"n_starts and max_steps must be >= 1, got {n_starts}, "
+                             f"{max_steps}")
+        car = default_car() if car is None else car
+        f = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+        params = EnvParams(
+            track=trk, car=car, rangefinder_angles=f(np.radians(angles)), dt=f(dt),
+            max_steps=jnp.asarray(max_steps, jnp.int32),
+            min_progress_kmh=f(min_progress_kmh),
+            no_progress_steps=jnp.asarray(no_progress_steps, jnp.int32),
+            start_seg=jnp.zeros((n_starts,), jnp.int32), start_s=jnp.zeros((n_starts,)),
+            start_pose=jnp.zeros((n_starts, 3)),
+            start_obs=jnp.zeros((n_starts, obs_lib.OBS_DIM)),
+        )
+        frac = np.arange(n_starts) / n_starts if random_start else np.zeros(n_starts)
+        return with_starts(params, f(frac * float(trk.length)))
+
+    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
+        """Draw a start from the params' start table: (obs f32[29], state)."""
+        k = jax.random.randint(key, (), 0, params.start_seg.shape[0])
+        return params.start_obs[k], _start_state(params, k)
+
+    def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams
+             ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, dict]:
+        """One 0.02 s step with auto-reset; see the module docstring."""
+        a = obs_lib.clip_action(jnp.asarray(action, jnp.float32), xp=jnp)
+        car = car_step(state.car, a, params.car, params.dt)
+        sn = read_sensors(params.track, car, state.seg, params.rangefinder_angles)
+        obs = sensors_obs(sn)
+        half = 0.5 * params.track.length
+        ds = (sn.s - state.s + half) % params.track.length - half
+        progress = sn.speed_x * jnp.cos(sn.angle)
+        no_prog = jnp.where(progress < params.min_progress_kmh, state.no_progress + 1, 0)
+        off = jnp.abs(sn.track_pos) > 1.0
+        backwards = jnp.cos(sn.angle) < 0.0
+        stuck = (params.no_progress_steps > 0) & (no_prog >= params.no_progress_steps)
+        terminated = off | backwards | stuck
+        t = state.t + 1
+        truncated = (t >= params.max_steps) & ~terminated
+        reward = obs_lib.reward(sn.speed_x, sn.angle, sn.track_pos, xp=jnp)
+        nxt = EnvState(car=car, seg=sn.seg, s=sn.s, t=t, no_progress=no_prog,
+                       distance=state.distance + ds)
+        obs_reset, st_reset = self.reset(key, params)
+        done = terminated | truncated
+        state_out = jax.tree.map(lambda r, n: jnp.where(done, r, n), st_reset, nxt)
+        info = {"terminal_obs": obs, "distance": ds, "distance_raced": nxt.distance,
+                "off_track": off, "backwards": backwards, "no_progress": stuck}
+        return (jnp.where(done, obs_reset, obs), state_out, reward.astype(jnp.float32),
+                terminated, truncated, info)
+
+
+def _start_readings(params: EnvParams, s: jax.Array) -> tuple[jax.Array, ...]:
+    trk = params.track
+    seg = jnp.clip(jnp.searchsorted(trk.s, s, side="right") - 1, 0, trk.n_seg - 1)
+    u = s - trk.s[seg]
+    x, y, h = centreline_pose(trk, seg, u)
+    car = car_at_rest(x, y, h, params.car)
+    obs = sensors_obs(read_sensors(trk, car, seg, params.rangefinder_angles))
+    return seg, jnp.stack([x, y, h]), obs
+
+
+_start_readings_jit = jax.jit(jax.vmap(_start_readings, in_axes=(None, 0)))
+
+
+def with_starts(params: EnvParams, start_s: jax.Array) -> EnvParams:
+    """Fill the start table for arc lengths ``start_s`` [K] (host side; recompute it after
+    changing the track, car or rangefinder angles)."""
+    seg, pose, obs = _start_readings_jit(params, start_s)
+    return params.replace(start_seg=seg, start_s=start_s, start_pose=pose, start_obs=obs)
+
+
+def stack_params(params: list[EnvParams]) -> EnvParams:
+    """Stack EnvParams (e.g. of different tracks) on a leading axis, padding the tracks."""
+    tr = [p.track for p in params]
+    sizes = dict(n_seg=max(t.x.shape[0] for t in tr), n_line=max(t.line_a.shape[0] for t in tr),
+                 n_arc=max(t.arc_c.shape[0] for t in tr),
+                 w_line=max(t.line_win.shape[1] for t in tr),
+                 w_arc=max(t.arc_win.shape[1] for t in tr))
+    padded = [p.replace(track=pad_track(p.track, **sizes)) for p in params]
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *padded)
+
+
+def lap_length(params: EnvParams) -> float:
+    """Track length (m) of unstacked params."""
+    return float(params.track.length)
+
+
+__all__ = ["EnvParams", "EnvState", "SimTrackEnv", "Sensors", "read_sensors", "sensors_obs",
+           "stack_params", "with_starts", "lap_length"]
