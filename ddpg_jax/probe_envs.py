@@ -115,3 +115,27 @@ class BanditEnv:
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, BanditEnv) and hash(self) == hash(other)
+
+
+class RandomLengthEnv(CountdownEnv):
+    """CountdownEnv whose episodes also terminate with probability ``p_end`` each step.
+
+    Episode lengths then differ between cars (keys), so whales with an episode budget run
+    different numbers of steps.
+    """
+
+    def __init__(self, horizon: int = 20, p_end: float = 0.2, obs_dim: int = 29):
+        super().__init__(horizon, True, obs_dim)
+        self.p_end = float(p_end)
+
+    def step(self, key: jax.Array, state: ProbeState, action: jax.Array, params: ProbeParams):
+        """Countdown step plus a random termination."""
+        obs, st, r, term, trunc, info = super().step(key, state, action, params)
+        stop = jax.random.uniform(key) < self.p_end
+        term = term | stop
+        st = jax.tree_util.tree_map(lambda a, b: jnp.where(stop, a, b),
+                                    ProbeState(jnp.int32(0), self._obs(jnp.int32(0))), st)
+        return st.obs, st, r, term, trunc, info
+
+    def __hash__(self) -> int:
+        return hash((RandomLengthEnv, self.horizon, self.p_end, self.obs_dim))
