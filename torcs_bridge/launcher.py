@@ -1,0 +1,323 @@
+"""Start headless TORCS races with our robot: race file, scratch dir, port lease, process group.
+
+Each instance gets its own scratch LOCALDIR (removed when it ends) and a UDP port held by a
+lock file (``flock`` in a shared lock dir), so two runs on one host never collide. TORCS
+runs as ``torcs-bin -r race.xml`` in its own process group (session); only that group is
+ever signalled, never a process found by name.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import random
+import shutil
+import signal
+import socket
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from torcs_bridge import paths
+
+LOCK_DIR_ENV = "WOA_TORCS_LOCK_DIR"
+PORT_RANGE = (23000, 27000)
+EXIT_REASONS = {
+    3: "lockstep deadline: the client sent no action in time",
+    4: "identification deadline: no client identified in time",
+    5: "robot socket/option error",
+}
+
+
+class TorcsError(RuntimeError):
+    """TORCS could not be started or ended unexpectedly."""
+
+
+@dataclass(frozen=True)
+class RaceConfig:
+    """What one TORCS instance races: track, laps, factors and the robot's timing mode."""
+
+    track: str = "aalborg"
+    laps: int = 100
+    fuel_factor: float = 0.0
+    damage_factor: float = 0.0
+    mode: str = "lockstep"  # or "scr"
+    step_ms: int | None = None  # robot default: 60000 (lockstep) or 10 (scr)
+    ident_ms: int = 30000
+    addr: str = "127.0.0.1"
+
+    def __post_init__(self) -> None:
+        tracks = paths.track_categories()
+        if tracks and self.track not in tracks:
+            raise ValueError(f"track: {self.track!r} is not installed; allowed {sorted(tracks)}")
+        if self.mode not in ("lockstep", "scr"):
+            raise ValueError(f"mode: {self.mode!r}; allowed 'lockstep', 'scr'")
+        if self.laps < 1:
+            raise ValueError(f"laps: must be >= 1, got {self.laps}")
+        for name in ("fuel_factor", "damage_factor"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 5.0:
+                raise ValueError(f"{name}: must lie in [0, 5], got {v}")
+
+
+def race_xml(cfg: RaceConfig) -> str:
+    """The practice race file for one car of our robot on cfg.track."""
+    category = paths.track_categories().get(cfg.track, "road")
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<!DOCTYPE params SYSTEM "params.dtd">
+<params name="woa-practice" type="param" mode="mw">
+  <section name="Header">
+    <attstr name="name" val="woa practice"/>
+    <attnum name="priority" val="100"/>
+  </section>
+  <section name="Tracks">
+    <attnum name="maximum number" val="1"/>
+    <section name="1">
+      <attstr name="name" val="{cfg.track}"/>
+      <attstr name="category" val="{category}"/>
+    </section>
+  </section>
+  <section name="Races">
+    <section name="1"><attstr name="name" val="Practice"/></section>
+  </section>
+  <section name="Practice">
+    <attnum name="laps" val="{cfg.laps}"/>
+    <attstr name="type" val="practice"/>
+    <attstr name="starting order" val="drivers list"/>
+    <attstr name="restart" val="no"/>
+    <attstr name="display mode" val="results only"/>
+    <attstr name="display results" val="no"/>
+    <attnum name="fuel consumption factor" val="{cfg.fuel_factor}"/>
+    <attnum name="damage factor" val="{cfg.damage_factor}"/>
+    <section name="Starting Grid">
+      <attnum name="rows" val="1"/>
+      <attnum name="distance to start" val="0"/>
+      <attnum name="distance between columns" val="20"/>
+      <attnum name="offset within a column" val="0"/>
+      <attnum name="initial speed" unit="km/h" val="0"/>
+      <attnum name="initial height" unit="m" val="0.2"/>
+    </section>
+  </section>
+  <section name="Drivers">
+    <attnum name="maximum number" val="1"/>
+    <attstr name="focused module" val="{paths.ROBOT_NAME}"/>
+    <attnum name="focused idx" val="0"/>
+    <section name="1">
+      <attnum name="idx" val="0"/>
+      <attstr name="module" val="{paths.ROBOT_NAME}"/>
+    </section>
+  </section>
+</params>
+"""
+
+
+ROBOT_XML = f"""<?xml version="1.0" encoding="UTF-8"?>
+<!DOCTYPE params SYSTEM "params.dtd">
+<params name="{paths.ROBOT_NAME}" type="robotdef">
+  <section name="Robots">
+    <section name="index">
+      <section name="0">
+        <attstr name="name" val="{paths.ROBOT_NAME}"/>
+        <attstr name="desc" val="SCR server for woa-jax"/>
+        <attstr name="team" val="woa-jax"/>
+        <attstr name="author" val="woa-jax"/>
+        <attstr name="car name" val="car1-trb1"/>
+        <attnum name="race number" val="1"/>
+      </section>
+    </section>
+  </section>
+</params>
+"""
+
+RACEENGINE_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<!DOCTYPE params SYSTEM "params.dtd">
+<params name="" type="template" mode="mw">
+  <section name="Modules">
+    <attstr name="track" val="track"/>
+    <attstr name="simu" val="simuv2"/>
+  </section>
+</params>
+"""
+
+
+def lock_dir() -> Path:
+    """The shared dir of port lock files ($WOA_TORCS_LOCK_DIR or /tmp/woa-jax-torcs-locks)."""
+    d = Path(os.environ.get(LOCK_DIR_ENV, "/tmp/woa-jax-torcs-locks"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+@dataclass
+class PortLease:
+    """A UDP port reserved by an exclusive flock on lock_dir()/port-N.lock."""
+
+    port: int
+    _fd: int = field(repr=False, default=-1)
+
+    def release(self) -> None:
+        """Drop the lock (the lock file stays, harmless)."""
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+
+def _udp_free(addr: str, port: int) -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind((addr, port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def lease_port(addr: str = "127.0.0.1", tries: int = 200) -> PortLease:
+    """Reserve a free UDP port in PORT_RANGE (lock file held until release)."""
+    rng = random.Random()
+    for _ in range(tries):
+        port = rng.randrange(*PORT_RANGE)
+        fd = os.open(lock_dir() / f"port-{port}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        if _udp_free(addr, port):
+            return PortLease(port, fd)
+        os.close(fd)
+    raise TorcsError(f"no free UDP port in {PORT_RANGE} after {tries} tries")
+
+
+class TorcsProcess:
+    """One headless TORCS race with our robot, in its own process group and scratch dir."""
+
+    def __init__(self, cfg: RaceConfig, libdir: Path | None = None) -> None:
+        if not paths.TORCS_BIN.exists():
+            raise TorcsError(f"{paths.TORCS_BIN} not found: run python -m torcs_bridge.install")
+        self.cfg = cfg
+        self.libdir = libdir or paths.private_libdir()
+        robot = self.libdir / "drivers" / paths.ROBOT_NAME / f"{paths.ROBOT_NAME}.so"
+        if not robot.exists():
+            raise TorcsError(f"{robot} not found: run python -m torcs_bridge.install")
+        self.lease = lease_port(cfg.addr)
+        self.port = self.lease.port
+        self.scratch = Path(tempfile.mkdtemp(prefix="woa-torcs-"))
+        self._write_files()
+        self.started_at = time.monotonic()
+        self.ended_at: float | None = None
+        self.proc = subprocess.Popen(
+            self._argv(),
+            cwd=paths.DATADIR,
+            env=self._env(),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=open(self.scratch / "stderr.log", "wb"),  # noqa: SIM115
+            start_new_session=True,
+        )
+
+    def _write_files(self) -> None:
+        local = self.scratch / "local"
+        (local / "config").mkdir(parents=True)
+        (local / "drivers" / paths.ROBOT_NAME).mkdir(parents=True)
+        (local / "config" / "raceengine.xml").write_text(RACEENGINE_XML)
+        (local / "drivers" / paths.ROBOT_NAME / f"{paths.ROBOT_NAME}.xml").write_text(ROBOT_XML)
+        (self.scratch / "race.xml").write_text(race_xml(self.cfg))
+
+    def _argv(self) -> list[str]:
+        return [
+            str(paths.TORCS_BIN),
+            "-l", f"{self.scratch / 'local'}/",
+            "-L", f"{self.libdir}/",
+            "-D", f"{paths.DATADIR}/",
+            "-r", str(self.scratch / "race.xml"),
+        ]
+
+    def _env(self) -> dict[str, str]:
+        env = {k: v for k, v in os.environ.items() if not k.startswith("WOA_SCR_")}
+        env.pop("DISPLAY", None)
+        env["LD_LIBRARY_PATH"] = f"{self.libdir / 'lib'}"
+        env["WOA_SCR_ADDR"] = self.cfg.addr
+        env["WOA_SCR_PORT"] = str(self.port)
+        env["WOA_SCR_MODE"] = self.cfg.mode
+        env["WOA_SCR_IDENT_MS"] = str(self.cfg.ident_ms)
+        if self.cfg.step_ms is not None:
+            env["WOA_SCR_STEP_MS"] = str(self.cfg.step_ms)
+        return env
+
+    def alive(self) -> bool:
+        """True while the TORCS process runs."""
+        return self.proc.poll() is None
+
+    def returncode(self) -> int | None:
+        """Exit status once ended (negative: killed by that signal)."""
+        return self.proc.poll()
+
+    def stderr_tail(self, n: int = 2000) -> str:
+        """The end of TORCS' stderr (robot messages), for error reports."""
+        try:
+            return (self.scratch / "stderr.log").read_bytes()[-n:].decode(errors="replace")
+        except OSError:
+            return ""
+
+    def describe_exit(self) -> str:
+        """A human-readable reason for the exit status."""
+        rc = self.returncode()
+        if rc is None:
+            return "running"
+        if rc < 0:
+            return f"killed by signal {-rc}"
+        return EXIT_REASONS.get(rc, f"exit status {rc}")
+
+    def kill(self) -> None:
+        """SIGKILL this instance's own process group (only if it is still ours and alive)."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+    def close(self, grace_s: float = 0.0) -> None:
+        """Wait up to grace_s for a normal exit, else kill; remove scratch, free the port."""
+        if self.proc.poll() is None and grace_s > 0:
+            try:
+                self.proc.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                pass
+        self.kill()
+        self.proc.wait()
+        shutil.rmtree(self.scratch, ignore_errors=True)
+        self.lease.release()
+
+
+class Reaper:
+    """Instances that were asked to end (meta=1); collected without blocking the caller."""
+
+    def __init__(self, grace_s: float = 5.0) -> None:
+        self.grace_s = grace_s
+        self._pending: list[TorcsProcess] = []
+
+    def add(self, p: TorcsProcess) -> None:
+        """Hand over an instance that will exit by itself soon."""
+        p.ended_at = time.monotonic()
+        self._pending.append(p)
+        self.reap()
+
+    def reap(self) -> None:
+        """Close instances that exited, kill those past their grace time."""
+        now = time.monotonic()
+        keep = []
+        for p in self._pending:
+            if not p.alive() or now - p.ended_at > self.grace_s:
+                p.close()
+            else:
+                keep.append(p)
+        self._pending = keep
+
+    def close_all(self) -> None:
+        """Kill and close everything still pending."""
+        for p in self._pending:
+            p.close()
+        self._pending = []

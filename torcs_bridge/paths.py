@@ -1,0 +1,61 @@
+"""Where TORCS, the robot build and the per-run scratch files live (no side effects)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+SYSTEM_LIBDIR = Path("/usr/lib/x86_64-linux-gnu/torcs")
+TORCS_BIN = SYSTEM_LIBDIR / "torcs-bin"
+DATADIR = Path("/usr/share/games/torcs")
+ROBOT_NAME = "woa_scr"
+ROBOT_SRC = Path(__file__).resolve().parent / "robot"
+CACHE_ENV = "WOA_TORCS_CACHE"
+
+
+def cache_dir() -> Path:
+    """The install cache: $WOA_TORCS_CACHE, else ~/.cache/woa-jax/torcs."""
+    env = os.environ.get(CACHE_ENV)
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "woa-jax" / "torcs"
+
+
+def private_libdir() -> Path:
+    """The LIBDIR passed to torcs-bin -L: the system one mirrored, plus our robot."""
+    return cache_dir() / "libdir"
+
+
+def stamp_path() -> Path:
+    """The JSON record written by a successful install."""
+    return cache_dir() / "install.json"
+
+
+def read_stamp() -> dict | None:
+    """The install record, or None when the install has not completed."""
+    try:
+        return json.loads(stamp_path().read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def installed() -> bool:
+    """True when TORCS is present and the robot was built, installed and verified."""
+    stamp = read_stamp()
+    return (
+        TORCS_BIN.exists()
+        and stamp is not None
+        and stamp.get("verified") is True
+        and (private_libdir() / "drivers" / ROBOT_NAME / f"{ROBOT_NAME}.so").exists()
+    )
+
+
+def track_categories() -> dict[str, str]:
+    """Installed tracks as {name: category}, e.g. {"aalborg": "road", ...}."""
+    out: dict[str, str] = {}
+    root = DATADIR / "tracks"
+    if root.is_dir():
+        for cat in sorted(root.iterdir()):
+            for trk in sorted(cat.iterdir()) if cat.is_dir() else []:
+                if (trk / f"{trk.name}.xml").exists():
+                    out[trk.name] = cat.name
+    return out
