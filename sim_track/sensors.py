@@ -78,49 +78,51 @@ def localise(track: Track, seg: jax.Array, x: jax.Array, y: jax.Array) -> tuple[
     return i, ui, di, track.s[i] + ui, track.heading[i] + track.curvature[i] * ui
 
 
-def _cross(ax: jax.Array, ay: jax.Array, bx: jax.Array, by: jax.Array) -> jax.Array:
-    return ax * by - ay * bx
-
-
 def _line_hits(track: Track, win: jax.Array, px: jax.Array, py: jax.Array,
                dx: jax.Array, dy: jax.Array) -> jax.Array:
-    """Nearest ray distance to the line edges in ``win``; rays [R], edges [W, 2]."""
-    a = track.line_a[win]  # [W, 2, 2]
-    e = track.line_e[win]
-    ax, ay = a[..., 0] - px, a[..., 1] - py  # [W, 2]
-    ex, ey = e[..., 0], e[..., 1]
-    dxr, dyr = dx[:, None, None], dy[:, None, None]  # [R, 1, 1]
-    denom = _cross(dxr, dyr, ex, ey)
-    ok = jnp.abs(denom) > _EPS
-    inv = 1.0 / jnp.where(ok, denom, 1.0)
-    t = _cross(ax, ay, ex, ey) * inv
-    u = _cross(ax, ay, dxr, dyr) * inv
-    hit = ok & (t > 0.0) & (u >= 0.0) & (u <= 1.0)
-    return jnp.min(jnp.where(hit, t, jnp.inf), axis=(1, 2))
+    """Nearest distance along each ray [R] to the line edges of ``win`` (inf if none)."""
+    a = track.line_a[win].reshape(-1, 2)  # [E, 2]: both sides of each primitive
+    e = track.line_e[win].reshape(-1, 2)
+    ax, ay = a[:, 0] - px, a[:, 1] - py
+    ex, ey = e[:, 0], e[:, 1]
+    num_t = ax * ey - ay * ex  # per edge; t = num_t / denom
+    dxr, dyr = dx[:, None], dy[:, None]  # [R, 1]
+    denom = dxr * ey - dyr * ex  # [R, E]
+    num_u = ax * dyr - ay * dxr  # u = num_u / denom, in [0, 1] on the edge
+    sg = jnp.sign(denom)
+    hit = (num_t * sg > 0.0) & (num_u * sg >= 0.0) & (num_u * sg <= jnp.abs(denom))
+    return jnp.min(jnp.where(hit, num_t / jnp.where(hit, denom, 1.0), jnp.inf), axis=1)
 
 
 def _arc_hits(track: Track, win: jax.Array, px: jax.Array, py: jax.Array,
               dx: jax.Array, dy: jax.Array) -> jax.Array:
-    """Nearest ray distance to the arc edges in ``win``; rays [R], edges [W, 2]."""
-    c = track.arc_c[win]  # [W, 2, 2]
-    r = track.arc_r[win]  # [W, 2]
-    a = track.arc_a[win]
-    b = track.arc_b[win]
-    o = track.arc_o[win][:, None]  # [W, 1]
-    ox, oy = px - c[..., 0], py - c[..., 1]  # car relative to centre [W, 2]
-    dxr, dyr = dx[:, None, None], dy[:, None, None]
-    bb = ox * dxr + oy * dyr  # [R, W, 2]
-    q = (jnp.hypot(ox, oy) - r) * (jnp.hypot(ox, oy) + r)
-    disc = bb * bb - q
+    """Nearest distance along each ray [R] to the arc edges of ``win`` (inf if none).
+
+    Ray p + t d meets the circle |x - c| = r at t = -b +/- sqrt(b^2 - q), b = (p - c).d,
+    q = |p - c|^2 - r^2; a root is on the arc when it lies between the start and end
+    radial vectors A, B (each arc turns at most 90 degrees), tested with cross products.
+    """
+    c = track.arc_c[win].reshape(-1, 2)  # [E, 2]
+    r = track.arc_r[win].reshape(-1)
+    va = track.arc_a[win].reshape(-1, 2)
+    vb = track.arc_b[win].reshape(-1, 2)
+    o = jnp.repeat(track.arc_o[win], 2)
+    ox, oy = px - c[:, 0], py - c[:, 1]
+    on = jnp.hypot(ox, oy)
+    q = (on - r) * (on + r)
+    c_ao = o * (va[:, 0] * oy - va[:, 1] * ox)  # cross(A, p - c), oriented
+    c_ob = o * (ox * vb[:, 1] - oy * vb[:, 0])  # cross(p - c, B), oriented
+    dxr, dyr = dx[:, None], dy[:, None]  # [R, 1]
+    b = ox * dxr + oy * dyr  # [R, E]
+    c_ad = o * (va[:, 0] * dyr - va[:, 1] * dxr)
+    c_db = o * (dxr * vb[:, 1] - dyr * vb[:, 0])
+    disc = b * b - q
     sq = jnp.sqrt(jnp.maximum(disc, 0.0))
-    best = jnp.inf
-    for t in (-bb - sq, -bb + sq):
-        hx, hy = ox + t * dxr, oy + t * dyr
-        inside = ((o * _cross(a[..., 0], a[..., 1], hx, hy) >= 0.0)
-                  & (o * _cross(hx, hy, b[..., 0], b[..., 1]) >= 0.0))
-        hit = (disc >= 0.0) & (t > 0.0) & inside
-        best = jnp.minimum(best, jnp.where(hit, t, jnp.inf))
-    return jnp.min(best, axis=(1, 2))
+    best = jnp.full(b.shape, jnp.inf)
+    for t in (-b - sq, -b + sq):
+        ok = (disc >= 0.0) & (t > 0.0) & (c_ao + t * c_ad >= 0.0) & (c_ob + t * c_db >= 0.0)
+        best = jnp.minimum(best, jnp.where(ok, t, jnp.inf))
+    return jnp.min(best, axis=1)
 
 
 def rangefinders(track: Track, seg: jax.Array, x: jax.Array, y: jax.Array, yaw: jax.Array,

@@ -5,12 +5,14 @@ shipped tracks load from ``sim_track/data/*.npz`` (made by ``python -m sim_track
 and need no TORCS. ``stack_tracks([...])`` pads tracks of different sizes to one shape and
 stacks them, so one jitted program can ``vmap`` over tracks.
 
-Road edges (for the rangefinders) are built from the sub-segments: consecutive sub-segments
-of one XML segment with the same curvature are merged into one primitive (a straight line or
-a circular arc, split so no arc turns more than 90 degrees), whose left and right edges are
-offset by the road half-widths. For every sub-segment the track stores the indices of the
-edge primitives within ``[s - WINDOW_BACK_M, s + WINDOW_AHEAD_M]`` of it (a static-width
-window, padded by repeating an entry), so a ray only tests the edges near the car.
+Road edges (for the rangefinders) are built from the sub-segments: runs of consecutive
+sub-segments are merged greedily into one primitive, a straight line (straights of one
+heading) or a circular arc (through the edge's start, middle and end, turning at most 90
+degrees), as long as it fits both edges within ``EDGE_TOL_M`` (2 cm) at every sub-segment
+end and middle. Constant-radius curves merge exactly; spirals (``end radius``) merge into
+a few arcs. For every sub-segment the track stores the indices of the edge primitives within
+``[s - WINDOW_BACK_M, s + WINDOW_AHEAD_M]`` of it (a static-width window, padded by repeating
+an entry), so a ray only tests the edges near the car.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ SHIPPED = ("aalborg", "alpine-1")
 WINDOW_BACK_M = 50.0
 WINDOW_AHEAD_M = 260.0
 MAX_ARC_SWEEP = np.pi / 2
+EDGE_TOL_M = 0.02
 _FAR = 1.0e6
 
 
@@ -69,45 +72,93 @@ class Track:
     arc_win: jax.Array
 
 
-def _primitives(sub: SubSegments) -> list[tuple[int, int]]:
-    """Runs [i, j) of sub-segments merged into one edge primitive."""
-    runs: list[tuple[int, int]] = []
+def _pose(sub: SubSegments, i: int, u: float) -> tuple[float, float, float]:
+    """Centreline (x, y, heading) at distance ``u`` into sub-segment ``i`` (float64)."""
+    x0, y0, h0, k = sub.x[i], sub.y[i], sub.heading[i], sub.curvature[i]
+    if k == 0.0:
+        return x0 + u * np.cos(h0), y0 + u * np.sin(h0), h0
+    h = h0 + k * u
+    return x0 + (np.sin(h) - np.sin(h0)) / k, y0 - (np.cos(h) - np.cos(h0)) / k, h
+
+
+def _edge_points(sub: SubSegments, i: int, j: int, off: float) -> np.ndarray:
+    """Edge points (offset ``off`` to the left) at the ends and middles of sub-segments i..j-1."""
+    pts = []
+    for m in range(i, j):
+        for u in (0.0, 0.5 * sub.length[m]):
+            x, y, h = _pose(sub, m, u)
+            pts.append((x - off * np.sin(h), y + off * np.cos(h)))
+    x, y, h = _pose(sub, j - 1, float(sub.length[j - 1]))
+    pts.append((x - off * np.sin(h), y + off * np.cos(h)))
+    return np.asarray(pts)
+
+
+def _circle(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, float]:
+    """Circle through three points: (centre, radius)."""
+    a = np.array([[q[0] - p[0], q[1] - p[1]], [r[0] - p[0], r[1] - p[1]]])
+    b = 0.5 * np.array([q @ q - p @ p, r @ r - p @ p])
+    c = np.linalg.solve(a, b)
+    return c, float(np.hypot(*(p - c)))
+
+
+def _fit(sub: SubSegments, i: int, j: int, hw: float, tol: float):
+    """Edge primitive for sub-segments [i, j), or None if its edges deviate more than ``tol``."""
+    k = sub.curvature[i:j]
+    if np.all(k == 0.0):
+        if np.ptp(sub.heading[i:j]) > 1e-9:
+            return None
+        return ("line",)
+    if not (np.all(k > 0.0) or np.all(k < 0.0)):
+        return None
+    if float(np.sum(np.abs(k) * sub.length[i:j])) > MAX_ARC_SWEEP + 1e-9:
+        return None
+    sides = []
+    for off in (hw, -hw):
+        pts = _edge_points(sub, i, j, off)
+        c, r = _circle(pts[0], pts[len(pts) // 2], pts[-1])
+        if np.max(np.abs(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]) - r)) > tol:
+            return None
+        sides.append((c, r, pts[0] - c, pts[-1] - c))
+    return ("arc", sides, float(np.sign(k[0])))
+
+
+def _primitives(sub: SubSegments, hw: float, tol: float) -> list[tuple[int, int, tuple]]:
+    """Greedy runs [i, j) of sub-segments whose edges one line or circular arc fits."""
+    runs = []
     i = 0
     while i < sub.n:
-        j, sweep = i + 1, abs(sub.curvature[i]) * sub.length[i]
-        while (j < sub.n and sub.segment_id[j] == sub.segment_id[i]
-               and sub.curvature[j] == sub.curvature[i]
-               and sweep + abs(sub.curvature[j]) * sub.length[j] <= MAX_ARC_SWEEP + 1e-9):
-            sweep += abs(sub.curvature[j]) * sub.length[j]
-            j += 1
-        runs.append((i, j))
+        j, best = i + 1, _fit(sub, i, i + 1, hw, tol=np.inf)
+        while j < sub.n:
+            f = _fit(sub, i, j + 1, hw, tol)
+            if f is None:
+                break
+            j, best = j + 1, f
+        runs.append((i, j, best))
         i = j
     return runs
 
 
-def _edges(sub: SubSegments, runs: list[tuple[int, int]], hw: float) -> dict[str, np.ndarray]:
+def _edges(sub: SubSegments, runs: list[tuple[int, int, tuple]], hw: float
+           ) -> dict[str, np.ndarray]:
     """Left/right edge geometry of each primitive (float64)."""
     lines, arcs = [], []
     offsets = np.array([hw, -hw])  # left, right
-    for i, j in runs:
-        x0, y0, h0, k = sub.x[i], sub.y[i], sub.heading[i], sub.curvature[i]
+    for i, j, fit in runs:
+        h0 = sub.heading[i]
         length = float(sub.length[i:j].sum())
         s0 = float(sub.s[i])
         n0 = np.array([-np.sin(h0), np.cos(h0)])
-        p0 = np.array([x0, y0])
-        if k == 0.0:
+        p0 = np.array([sub.x[i], sub.y[i]])
+        if fit[0] == "line":
             t0 = np.array([np.cos(h0), np.sin(h0)])
             a = p0[None, :] + offsets[:, None] * n0[None, :]
             lines.append((s0, length, a, np.repeat((length * t0)[None, :], 2, 0)))
         else:
-            c = p0 + n0 / k
-            h1 = h0 + k * length
-            n1 = np.array([-np.sin(h1), np.cos(h1)])
-            ra = (p0[None, :] + offsets[:, None] * n0[None, :]) - c[None, :]
-            p1 = c - n1 / k
-            rb = (p1[None, :] + offsets[:, None] * n1[None, :]) - c[None, :]
-            r = np.abs(1.0 / k - offsets)
-            arcs.append((s0, length, np.repeat(c[None, :], 2, 0), r, ra, rb, np.sign(k)))
+            sides, orient = fit[1], fit[2]
+            arcs.append((s0, length, np.stack([sd[0] for sd in sides]),
+                         np.array([sd[1] for sd in sides]),
+                         np.stack([sd[2] for sd in sides]), np.stack([sd[3] for sd in sides]),
+                         orient))
     out: dict[str, np.ndarray] = {}
     if not lines:  # keep shapes non-empty: a degenerate line far away is never hit
         lines.append((0.0, 0.0, np.full((2, 2), _FAR), np.zeros((2, 2))))
@@ -147,7 +198,7 @@ def _windows(sub: SubSegments, prim_s: np.ndarray, prim_len: np.ndarray) -> np.n
 def track_from_subsegments(sub: SubSegments) -> Track:
     """Build the JAX :class:`Track` (float32) from parsed sub-segments."""
     hw = sub.width / 2.0
-    runs = _primitives(sub)
+    runs = _primitives(sub, hw, EDGE_TOL_M)
     e = _edges(sub, runs, hw)
     f32 = lambda a: jnp.asarray(np.asarray(a, dtype=np.float32))  # noqa: E731
     return Track(
