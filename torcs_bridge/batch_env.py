@@ -1,0 +1,200 @@
+"""The batched functional env over N real TORCS cars: one ordered io_callback per call.
+
+    benv, params = make_batch_env(track="aalborg", max_steps=1000, n=8)
+    obs, state = benv.reset(keys, params)                            # obs f32[N, 29]
+    obs, state, reward, terminated, truncated, info = benv.step(keys, state, actions, params)
+
+The same interface as ``ddpg_jax.env_api.vmap_env(sim_track.env.SimTrackEnv())``, so the
+DDPG population's jitted ``lax.scan`` / ``while_loop`` drives N TORCS processes in parallel.
+``params`` is static (no array leaves): track name and episode rules are fixed at trace time,
+so one env object can train on Aalborg and validate on Alpine-1 (each params value compiles
+its own program). ``keys`` are accepted and unused: TORCS always starts on the grid and is
+deterministic; exploration comes from the agent's noise.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jax.experimental import io_callback
+
+from sim_track import obs as sobs
+from torcs_bridge import paths
+from torcs_bridge.launcher import RaceConfig
+from torcs_bridge.pool import EpisodeRules, TorcsPool, raw_obs
+
+
+@struct.dataclass
+class TorcsParams:
+    """Track and episode rules, all static (part of the jit cache key)."""
+
+    track: str = struct.field(pytree_node=False, default="aalborg")
+    max_steps: int = struct.field(pytree_node=False, default=10_000)
+    min_progress_kmh: float = struct.field(pytree_node=False, default=5.0)
+    no_progress_steps: int = struct.field(pytree_node=False, default=100)
+
+    def rules(self) -> EpisodeRules:
+        """The host-side rules."""
+        return EpisodeRules(self.max_steps, self.min_progress_kmh, self.no_progress_steps)
+
+
+@struct.dataclass
+class TorcsState:
+    """What the host reports about each car's episode (the truth lives in the TORCS pool)."""
+
+    t: jax.Array  # i32[N] steps in the episode
+    no_progress: jax.Array  # i32[N] consecutive steps without progress
+    distance: jax.Array  # f32[N] metres raced this episode
+
+
+STEP_INFO = ("terminal_obs", "distance", "distance_raced", "off_track", "backwards",
+             "no_progress", "fault", "invalid")
+
+
+class TorcsBatchEnv:
+    """N real TORCS cars behind one ordered io_callback (see the module docstring).
+
+    Args:
+        n: number of cars (whales).
+        pool: the host pool (default: a new TorcsPool(n)).
+    """
+
+    obs_dim = sobs.OBS_DIM
+    action_dim = sobs.ACTION_DIM
+
+    def __init__(self, n: int, pool: TorcsPool | None = None) -> None:
+        self.n = int(n)
+        self.pool = pool or TorcsPool(self.n)
+        if self.pool.n != self.n:
+            raise ValueError(f"pool has {self.pool.n} cars, env wants {self.n}")
+        self.calls = {"reset": 0, "step": 0}
+
+    def default_params(
+        self,
+        track: str = "aalborg",
+        max_steps: int = 10_000,
+        min_progress_kmh: float = 5.0,
+        no_progress_steps: int = 100,
+    ) -> TorcsParams:
+        """Validated TorcsParams for an installed track."""
+        tracks = paths.track_categories()
+        if track not in tracks:
+            raise ValueError(f"track: {track!r} is not installed; allowed {sorted(tracks)}")
+        EpisodeRules(max_steps, min_progress_kmh, no_progress_steps)
+        return TorcsParams(track, int(max_steps), float(min_progress_kmh), int(no_progress_steps))
+
+    def _check_n(self, keys: jax.Array, what: str) -> None:
+        if keys.shape[0] != self.n:
+            raise ValueError(f"{what}: keys has {keys.shape[0]} rows but the env drives "
+                             f"{self.n} TORCS cars (make_batch_env(n=...))")
+
+    # ---- host functions (called by io_callback, in order) ----------------------------------
+    def _host_reset(self, track: str, rules: EpisodeRules) -> np.ndarray:
+        self.calls["reset"] += 1
+        return raw_obs(self.pool.reset(track, rules))
+
+    def _host_step(self, track: str, rules: EpisodeRules, actions: np.ndarray) -> tuple:
+        self.calls["step"] += 1
+        if self.pool.track != track or self.pool.rules != rules:
+            raise RuntimeError(f"TorcsBatchEnv.step with params for {track!r} after a reset "
+                               f"for {self.pool.track!r}: call reset with the same params")
+        out = self.pool.step(actions)
+        return (out["obs"], out["reward"], out["terminated"], out["truncated"], out["t"],
+                out["no_progress_count"]) + tuple(out[k] for k in STEP_INFO)
+
+    # ---- the env API -----------------------------------------------------------------------
+    def reset(self, keys: jax.Array, params: TorcsParams) -> tuple[jax.Array, TorcsState]:
+        """Start N episodes on params.track: (obs f32[N, 29], state)."""
+        self._check_n(keys, "reset")
+        n = self.n
+        obs = io_callback(
+            functools.partial(self._host_reset, params.track, params.rules()),
+            jax.ShapeDtypeStruct((n, self.obs_dim), jnp.float32),
+            ordered=True,
+        )
+        z = jnp.zeros((n,), jnp.int32)
+        return obs, TorcsState(t=z, no_progress=z, distance=jnp.zeros((n,), jnp.float32))
+
+    def step(
+        self, keys: jax.Array, state: TorcsState, actions: jax.Array, params: TorcsParams
+    ) -> tuple[jax.Array, TorcsState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
+        """Step the N cars with auto-reset; see ddpg_jax.env_api and the module docstring."""
+        self._check_n(keys, "step")
+        n, d = self.n, self.obs_dim
+        f32 = lambda *s: jax.ShapeDtypeStruct(s, jnp.float32)  # noqa: E731
+        i32 = lambda *s: jax.ShapeDtypeStruct(s, jnp.int32)  # noqa: E731
+        b = lambda *s: jax.ShapeDtypeStruct(s, jnp.bool_)  # noqa: E731
+        shapes = (f32(n, d), f32(n), b(n), b(n), i32(n), i32(n),
+                  f32(n, d), f32(n), f32(n), b(n), b(n), b(n), b(n), b(n))
+        res = io_callback(
+            functools.partial(self._host_step, params.track, params.rules()),
+            shapes,
+            jnp.asarray(actions, jnp.float32),
+            ordered=True,
+        )
+        obs, reward, terminated, truncated, t, no_prog = res[:6]
+        info = dict(zip(STEP_INFO, res[6:], strict=True))
+        done = terminated | truncated
+        new_state = TorcsState(t=t, no_progress=no_prog,
+                               distance=jnp.where(done, 0.0, info["distance_raced"]))
+        return obs, new_state, reward, terminated, truncated, info
+
+    def close(self) -> None:
+        """End all TORCS processes of this env."""
+        self.pool.close()
+
+    def __repr__(self) -> str:
+        return f"TorcsBatchEnv(n={self.n}, mode={self.pool.race.mode!r})"
+
+
+_ENVS: dict[tuple, TorcsBatchEnv] = {}
+
+
+def make_batch_env(
+    track: str = "aalborg",
+    max_steps: int = 10_000,
+    n: int = 1,
+    purpose: str = "train",
+    mode: str = "lockstep",
+    prelaunch: bool = True,
+    **rules: Any,
+) -> tuple[TorcsBatchEnv, TorcsParams]:
+    """The batched TORCS env and its params: (benv, params).
+
+    One env (one pool of TORCS processes) is kept per (n, purpose, mode, prelaunch), so
+    repeated calls, e.g. once per WOA iteration, reuse the processes; give training and
+    validation different ``purpose`` values so that they never share a pool.
+
+    Args:
+        track: installed track name ("aalborg", "alpine-1", ...).
+        max_steps: truncation step count.
+        n: number of cars (whales).
+        purpose: pool key, e.g. "train" or "validate".
+        mode: robot timing, "lockstep" (reproducible) or "scr" (SCR-compatible).
+        prelaunch: keep a spare TORCS process per car started ahead.
+        **rules: min_progress_kmh, no_progress_steps (sim_track's defaults).
+    """
+    check_installed()
+    key = (int(n), purpose, mode, bool(prelaunch))
+    env = _ENVS.get(key)
+    if env is None or env.pool._closed:
+        # lockstep deadline 300 s: a paused training (validation in between) keeps its cars
+        race = RaceConfig(track=track, mode=mode, step_ms=300_000 if mode == "lockstep" else None)
+        env = TorcsBatchEnv(n, TorcsPool(n, race=race, prelaunch=prelaunch))
+        _ENVS[key] = env
+    return env, env.default_params(track=track, max_steps=max_steps, **rules)
+
+
+def check_installed() -> None:
+    """Raise RuntimeError naming the fix when TORCS or the robot is missing."""
+    if not paths.TORCS_BIN.exists():
+        raise RuntimeError(f"TORCS is not installed ({paths.TORCS_BIN} missing): "
+                           "run python -m torcs_bridge.install")
+    if not paths.installed():
+        raise RuntimeError("the woa_scr robot is not installed/verified: "
+                           "run python -m torcs_bridge.install")

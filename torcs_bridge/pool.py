@@ -1,0 +1,364 @@
+"""Host side of the TORCS envs: N slots, one TORCS process per episode, NumPy only.
+
+Each slot drives one car. An episode is one TORCS process (the race starts, our robot
+identifies the client, meta=1 ends it). Episode rules are sim_track's: terminated when off
+the road (|trackPos| > 1), facing backwards (cos(angle) < 0) or without progress
+(speedX*cos(angle) < min_progress_kmh for no_progress_steps steps); truncated at max_steps
+or when TORCS ends the race by itself (the lap-time rule, the lap count).
+
+Faults: a TORCS process that dies or stops answering mid-episode is relaunched and the
+episode's actions are replayed (TORCS is deterministic in lockstep mode, and the replayed
+observation is checked against the recorded one), at most ``max_retries`` times per
+episode; past that, or on a mismatch, the episode is cut (truncated, ``fault``) and the
+slot starts afresh. In SCR-compatible mode an episode with more than ``max_timeouts``
+client timeouts is marked ``invalid`` and restarted (it must not be scored).
+
+A spare process per slot is started ahead (``prelaunch``), so a new episode costs an
+identification, not a TORCS start-up.
+"""
+
+from __future__ import annotations
+
+import atexit
+import weakref
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from sim_track import obs as sobs
+from torcs_bridge import paths, protocol, scripted
+from torcs_bridge.client import EpisodeOver, ScrClient, TorcsDied, TorcsTimeout
+from torcs_bridge.launcher import RaceConfig, Reaper, TorcsError, TorcsProcess
+
+DIST = protocol.CORE_DIST
+TIMEOUTS = protocol.CORE_TIMEOUTS
+
+
+@dataclass(frozen=True)
+class EpisodeRules:
+    """Termination and truncation rules (sim_track's defaults)."""
+
+    max_steps: int = 10_000
+    min_progress_kmh: float = 5.0
+    no_progress_steps: int = 100
+
+    def __post_init__(self) -> None:
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps: must be >= 1, got {self.max_steps}")
+        if self.no_progress_steps < 0:
+            raise ValueError(f"no_progress_steps: must be >= 0, got {self.no_progress_steps}")
+
+
+@dataclass
+class PoolStats:
+    """Counters of everything the pool did (recorded in the run's results)."""
+
+    episodes: int = 0
+    launches: int = 0
+    spare_hits: int = 0
+    faults_detected: int = 0
+    retries: int = 0
+    replayed_steps: int = 0
+    replay_mismatches: int = 0
+    episodes_cut: int = 0
+    invalid_episodes: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        """Plain dict (for JSON)."""
+        return dict(self.__dict__)
+
+
+@dataclass
+class Slot:
+    """One car: its current TORCS process and client, episode counters, action history."""
+
+    proc: TorcsProcess | None = None
+    cli: ScrClient | None = None
+    spare: TorcsProcess | None = None
+    core: list[float] = field(default_factory=list)
+    history: list[bytes] = field(default_factory=list)
+    t: int = 0
+    no_progress: int = 0
+    retries: int = 0
+
+
+class TorcsPool:
+    """N TORCS cars stepped together (host side of TorcsBatchEnv and TorcsEnv).
+
+    Args:
+        n: number of cars.
+        race: RaceConfig template (its track is replaced per reset).
+        angles_deg: rangefinder angles in the project's convention (deg, + left, as
+            sim_track); sent to the robot negated, since SCR counts + to the right.
+        prelaunch: keep one spare process per slot started ahead.
+        step_timeout_s: client wait for each step's message (a hung TORCS is a fault).
+        max_retries: relaunch-and-replay attempts per episode.
+        max_timeouts: SCR-compatible mode: client timeouts after which an episode is invalid.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        race: RaceConfig | None = None,
+        angles_deg: tuple[float, ...] = sobs.DEFAULT_RANGEFINDER_ANGLES_DEG,
+        prelaunch: bool = True,
+        step_timeout_s: float = 10.0,
+        ident_timeout_s: float = 30.0,
+        max_retries: int = 2,
+        max_timeouts: int = 0,
+    ) -> None:
+        if n < 1:
+            raise ValueError(f"n: need at least one car, got {n}")
+        if len(angles_deg) != sobs.N_RANGEFINDERS:
+            raise ValueError(f"angles_deg: need {sobs.N_RANGEFINDERS} angles")
+        self.n = n
+        self.race = race or RaceConfig()
+        self.scr_angles = tuple(-float(a) for a in angles_deg)
+        self.prelaunch = prelaunch
+        self.step_timeout_s = step_timeout_s
+        self.ident_timeout_s = ident_timeout_s
+        self.max_retries = max_retries
+        self.max_timeouts = max_timeouts
+        self.slots = [Slot() for _ in range(n)]
+        self.reaper = Reaper()
+        self.stats = PoolStats()
+        self.track = self.race.track
+        self.rules = EpisodeRules()
+        self._closed = False
+        self._finalizer = weakref.finalize(self, TorcsPool._kill_all, self.slots, self.reaper)
+        atexit.register(self._finalizer)
+
+    # ---- processes ----------------------------------------------------------------------
+    def _launch(self) -> TorcsProcess:
+        self.stats.launches += 1
+        return TorcsProcess(replace(self.race, track=self.track))
+
+    def _spare_cfg_ok(self, p: TorcsProcess | None) -> bool:
+        return p is not None and p.alive() and p.cfg.track == self.track
+
+    def _start_episode(self, i: int) -> list[float]:
+        """Attach slot i to a fresh process (its spare if ready) and read the first message."""
+        s = self.slots[i]
+        if self._spare_cfg_ok(s.spare):
+            proc, s.spare = s.spare, None
+            self.stats.spare_hits += 1
+        else:
+            if s.spare is not None:
+                s.spare.close()
+                s.spare = None
+            proc = self._launch()
+        s.proc = proc
+        s.cli = ScrClient(proc.port, addr=self.race.addr, alive=proc.alive,
+                          timeout_s=self.step_timeout_s)
+        s.cli.identify(self.scr_angles, timeout_s=self.ident_timeout_s)
+        s.core = s.cli.recv_core()
+        s.history, s.t, s.no_progress, s.retries = [], 0, 0, 0
+        self.stats.episodes += 1
+        if self.prelaunch:
+            s.spare = self._launch()
+        return s.core
+
+    def _end_episode(self, i: int) -> None:
+        """meta=1 to the slot's process; the reaper collects it when it exits."""
+        s = self.slots[i]
+        if s.cli is not None:
+            s.cli.end_episode()
+            s.cli.close()
+            s.cli = None
+        if s.proc is not None:
+            if s.proc.alive():
+                self.reaper.add(s.proc)
+            else:
+                s.proc.close()
+            s.proc = None
+
+    def _start_episodes(self, idx: list[int]) -> None:
+        # launch every missing process first, so their start-ups overlap
+        for i in idx:
+            s = self.slots[i]
+            if not self._spare_cfg_ok(s.spare):
+                if s.spare is not None:
+                    s.spare.close()
+                s.spare = self._launch()
+        for i in idx:
+            for attempt in range(self.max_retries + 1):
+                try:
+                    self._start_episode(i)
+                    break
+                except (TorcsDied, TorcsTimeout, TorcsError, protocol.ProtocolError,
+                        EpisodeOver) as err:
+                    self.stats.faults_detected += 1
+                    self._discard(i)
+                    if attempt == self.max_retries:
+                        raise TorcsError(f"slot {i}: cannot start an episode: {err}") from err
+
+    def _discard(self, i: int) -> None:
+        s = self.slots[i]
+        if s.cli is not None:
+            s.cli.close()
+            s.cli = None
+        if s.proc is not None:
+            s.proc.close()
+            s.proc = None
+
+    # ---- faults ----------------------------------------------------------------------------
+    def _recover(self, i: int) -> list[float] | None:
+        """Relaunch slot i and replay its episode; the current message, or None (cut)."""
+        s = self.slots[i]
+        history, expected = list(s.history), list(s.core)
+        while s.retries < self.max_retries:
+            s.retries += 1
+            self.stats.retries += 1
+            retries = s.retries
+            self._discard(i)
+            try:
+                self._start_episode(i)
+                self.stats.episodes -= 1  # same episode, retried
+                s.retries = retries
+                core = s.core
+                for k, act in enumerate(history):
+                    if k == len(history) - 1 and core != expected:
+                        self.stats.replay_mismatches += 1
+                        return None
+                    s.cli.send(act)
+                    core = s.cli.recv_core()
+                    self.stats.replayed_steps += 1
+                s.history, s.core = history, core
+                return core
+            except (TorcsDied, TorcsTimeout, TorcsError, protocol.ProtocolError, EpisodeOver):
+                self.stats.faults_detected += 1
+                continue
+        return None
+
+    # ---- the env API -----------------------------------------------------------------------
+    def reset(self, track: str, rules: EpisodeRules) -> np.ndarray:
+        """End every episode, start N new ones on ``track``: raw core values [N, CORE_LEN]."""
+        if track not in paths.track_categories():
+            raise ValueError(f"track: {track!r} is not installed; allowed "
+                             f"{sorted(paths.track_categories())}")
+        self.track, self.rules = track, rules
+        for i in range(self.n):
+            self._end_episode(i)
+        self._start_episodes(list(range(self.n)))
+        return np.asarray([s.core for s in self.slots], dtype=np.float64)
+
+    def step(self, actions: np.ndarray) -> dict[str, np.ndarray]:
+        """One step of all N cars with auto-reset; returns the arrays of the env API."""
+        actions = sobs.clip_action(np.asarray(actions, dtype=np.float64).reshape(self.n, 3))
+        if any(s.cli is None for s in self.slots):
+            raise RuntimeError("TorcsPool.step before reset")
+        self.reaper.reap()
+        prev_dist = np.asarray([s.core[DIST] for s in self.slots])
+        for i, s in enumerate(self.slots):
+            steer, accel, brake = actions[i]
+            act = protocol.encode_action(steer, accel, brake, scripted.gear_for(s.core[21]))
+            s.history.append(act)
+            s.cli.send(act)
+        over = np.zeros(self.n, bool)
+        fault = np.zeros(self.n, bool)
+        for i, s in enumerate(self.slots):
+            try:
+                s.core = s.cli.recv_core()
+            except EpisodeOver:
+                over[i] = True  # TORCS ended the race itself: keep the last message
+            except (TorcsDied, TorcsTimeout, protocol.ProtocolError):
+                self.stats.faults_detected += 1
+                core = self._recover(i)
+                if core is None:
+                    fault[i] = True
+                    self.stats.episodes_cut += 1
+        core = np.asarray([s.core for s in self.slots], dtype=np.float64)
+        out = self._rules(core, prev_dist, over | fault)
+        invalid = core[:, TIMEOUTS] > self.max_timeouts
+        out["truncated"] |= invalid & ~out["terminated"]
+        out["fault"], out["invalid"] = fault, invalid
+        done = out["terminated"] | out["truncated"]
+        self.stats.invalid_episodes += int(invalid.sum())
+        idx = np.flatnonzero(done).tolist()
+        if idx:
+            for i in idx:
+                self._end_episode(i)
+            self._start_episodes(idx)
+            out["obs"] = raw_obs(np.asarray([s.core for s in self.slots], dtype=np.float64))
+        else:
+            out["obs"] = out["terminal_obs"]
+        out["t"] = np.asarray([s.t for s in self.slots], np.int32)
+        out["no_progress_count"] = np.asarray([s.no_progress for s in self.slots], np.int32)
+        return out
+
+    def _rules(self, core: np.ndarray, prev_dist: np.ndarray, cut: np.ndarray
+               ) -> dict[str, np.ndarray]:
+        r = self.rules
+        angle, track_pos, speed_x = core[:, 0], core[:, 20], core[:, 21]
+        progress = speed_x * np.cos(angle)
+        no_prog = np.asarray([s.no_progress for s in self.slots]) + 1
+        no_prog[progress >= r.min_progress_kmh] = 0
+        off = np.abs(track_pos) > 1.0
+        backwards = np.cos(angle) < 0.0
+        stuck = (r.no_progress_steps > 0) & (no_prog >= r.no_progress_steps)
+        terminated = off | backwards | stuck
+        t = np.asarray([s.t for s in self.slots]) + 1
+        truncated = ((t >= r.max_steps) | cut) & ~terminated
+        for i, s in enumerate(self.slots):
+            s.t, s.no_progress = int(t[i]), int(no_prog[i])
+        dist = core[:, DIST] - prev_dist
+        return {
+            "terminal_obs": raw_obs(core),
+            "reward": np.asarray(sobs.reward(speed_x, angle, track_pos), np.float32),
+            "terminated": terminated,
+            "truncated": truncated,
+            "distance": dist.astype(np.float32),
+            "distance_raced": core[:, DIST].astype(np.float32),
+            "off_track": off,
+            "backwards": backwards,
+            "no_progress": stuck,
+        }
+
+    # ---- lifetime --------------------------------------------------------------------------
+    def kill_slot(self, i: int) -> int:
+        """Kill slot i's TORCS process group (fault injection for tests); returns its pid."""
+        p = self.slots[i].proc
+        if p is None:
+            raise RuntimeError(f"slot {i} has no process")
+        p.kill()
+        return p.proc.pid
+
+    def close(self) -> None:
+        """End all processes (own process groups only) and free ports and scratch dirs."""
+        if not self._closed:
+            self._closed = True
+            self._finalizer()
+
+    @staticmethod
+    def _kill_all(slots: list[Slot], reaper: Reaper) -> None:
+        for s in slots:
+            if s.cli is not None:
+                s.cli.close()
+                s.cli = None
+            for p in (s.proc, s.spare):
+                if p is not None:
+                    p.close()
+            s.proc = s.spare = None
+        reaper.close_all()
+
+
+def _obs_scale() -> np.ndarray:
+    """sim_track.obs.build_obs is a per-value scaling: its factors, taken from it once."""
+    ones = np.ones((1, protocol.CORE_LEN))
+    return np.asarray(_build(ones), dtype=np.float64)[0]
+
+
+def _build(core: np.ndarray) -> np.ndarray:
+    return sobs.build_obs(core[:, 0], core[:, 1:20], core[:, 20], core[:, 21], core[:, 22],
+                          core[:, 23], core[:, 24:28], core[:, 28], xp=np)
+
+
+OBS_SCALE = _obs_scale()
+
+
+def raw_obs(core: np.ndarray) -> np.ndarray:
+    """The 29-value observations (sim_track.obs.build_obs) of core rows [N, CORE_LEN].
+
+    Computed as core[:, :29] * OBS_SCALE; tests check it equals build_obs.
+    """
+    return (core[:, : sobs.OBS_DIM] * OBS_SCALE).astype(np.float32)
