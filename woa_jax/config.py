@@ -331,6 +331,13 @@ def _norm(v: Any) -> Any:
     return list(v) if isinstance(v, tuple) else v
 
 
+def toml_text(cfg: ExperimentConfig) -> str:
+    """The config as TOML (without run_dir), as written to RUN_DIR/config.toml."""
+    import tomli_w
+
+    return tomli_w.dumps({k: v for k, v in cfg.to_dict().items() if k != "run_dir"})
+
+
 def from_dict(data: dict[str, Any]) -> ExperimentConfig:
     """Rebuild a config from `to_dict` output (as stored in a run dir)."""
     values = {k: _coerce(k, v) for k, v in data.items() if k != "preset"}

@@ -72,9 +72,8 @@ EnvFactory = Callable[[str, int, int, str], tuple[Any, Any]]
 
 def jaxsim_env(track: str, max_steps: int, n: int, purpose: str) -> tuple[Any, Any]:
     """The pure-JAX car (sim_track), batched with vmap: (benv, env_params)."""
-    from sim_track.env import SimTrackEnv
-
     from ddpg_jax.env_api import vmap_env
+    from sim_track.env import SimTrackEnv
 
     env = SimTrackEnv()
     return vmap_env(env), env.default_params(track=track, max_steps=max_steps)
@@ -414,7 +413,9 @@ class Experiment:
                   for n in HP_NAMES}
         seed_keys = jax.random.split(jax.random.fold_in(self.root_key, 1), s)
         keys = jax.random.key_data(jax.numpy.concatenate([seed_keys, seed_keys]))
-        max_batch = int(max(values["batch_size"]))
+        # a population of the search's size reuses its compiled trainer (same padded batch)
+        max_batch = (self._search_max_batch() if 2 * s == self.cfg.n_whales
+                     else int(max(values["batch_size"])))
         trainer = self.engine.trainer(2 * s, max_batch)
         self.progress.phase(f"final trainings (optimised and reference x {s} seeds)")
         res, state = self.train(trainer, keys, _hparams(values), self.run_dir / "final",
@@ -526,8 +527,6 @@ def default_run_dir(cfg: ExperimentConfig) -> Path:
 
 def prepare_run_dir(run_dir: Path, cfg: ExperimentConfig, resume: bool) -> None:
     """See Experiment.prepare."""
-    import tomli_w
-
     stored = run_dir / CONFIG_FILE
     if resume:
         if not stored.exists():
@@ -553,8 +552,7 @@ def prepare_run_dir(run_dir: Path, cfg: ExperimentConfig, resume: bool) -> None:
     except OSError as err:
         raise cfgmod.ConfigError(f"option 'run_dir': cannot write to {str(run_dir)!r} "
                                  f"({err.strerror}); allowed: a writable directory") from err
-    d = {k: v for k, v in cfg.to_dict().items() if k != "run_dir"}
-    atomic_write_bytes(stored, tomli_w.dumps(d).encode())
+    atomic_write_bytes(stored, cfgmod.toml_text(cfg).encode())
 
 
 def records_from_results(iteration: int, eid: str, values: dict[str, Any],

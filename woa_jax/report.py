@@ -39,7 +39,9 @@ def fmt(v: Any) -> str:
     if not math.isfinite(v):
         return str(v)
     if v != 0 and (abs(v) < 1e-2 or abs(v) >= 1e5):
-        return f"{v:.3g}".replace("e-0", "e-").replace("e+0", "e+")
+        mant, exp = f"{v:.2e}".split("e")
+        mant = mant.rstrip("0").rstrip(".")
+        return f"{mant}e{int(exp)}"
     return f"{v:.4g}"
 
 

@@ -1,0 +1,118 @@
+"""woa_jax.config: presets, TOML layering, validation messages, resume diffs, budget."""
+
+from __future__ import annotations
+
+import pytest
+
+from woa_jax import config as C
+
+
+def test_presets_resolve_and_paper_matches_section_5_2():
+    for name in C.PRESET_NAMES:
+        cfg = C.resolve(name)
+        assert cfg.preset == name
+    p = C.resolve("paper")
+    assert (p.n_whales, p.n_iterations, p.episodes, p.max_steps) == (8, 10, 2000, 100_000)
+    assert (p.val_episodes, p.val_max_steps, p.buffer_size) == (10, 10_000, 100_000)
+    assert p.actor_hidden == (300, 300) and p.critic_hidden == (600, 600)
+    assert p.total_steps == 0  # the paper's episode budget
+
+
+def test_default_preset_is_quick():
+    assert C.resolve(None).preset == "quick"
+    assert C.resolve(None) == C.resolve("quick")
+
+
+def test_layers_override_in_order(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text('n_whales = 5\nspace = "paper"\nactor_hidden = [16, 8]\n[ddpg]\nou_dt = 0.5\n')
+    toml = C.load_toml(f)
+    cfg = C.resolve("smoke", toml, {"n_whales": 3, "seed": None})
+    assert cfg.n_whales == 3  # flag beats TOML
+    assert cfg.space == "paper" and cfg.actor_hidden == (16, 8)
+    assert cfg.ddpg == {"ou_dt": 0.5}
+    assert cfg.n_iterations == C.PRESETS["smoke"]["n_iterations"]  # preset underneath
+    assert C.resolve("smoke", {"preset": "paper"}).preset == "paper"  # a layer's preset wins
+
+
+def test_comma_separated_widths_and_bad_types():
+    assert C.resolve("smoke", {"actor_hidden": "8, 4"}).actor_hidden == (8, 4)
+    with pytest.raises(C.ConfigError, match="actor_hidden.*comma-separated integers"):
+        C.resolve("smoke", {"actor_hidden": "8,x"})
+    with pytest.raises(C.ConfigError, match="'n_whales': expected int"):
+        C.resolve("smoke", {"n_whales": "many"})
+    with pytest.raises(C.ConfigError, match="'n_whales': expected int"):
+        C.resolve("smoke", {"n_whales": 2.5})
+
+
+@pytest.mark.parametrize(
+    "changes, pattern",
+    [
+        ({"preset": "huge"}, r"'preset'.*allowed: smoke, quick, paper"),
+        ({"backend": "carla"}, r"'backend'.*allowed: jaxsim, torcs"),
+        ({"validate_backend": "x"}, r"'validate_backend'.*allowed: jaxsim, torcs"),
+        ({"space": "tiny"}, r"'space'.*allowed: wide, paper"),
+        ({"noise": "pink"}, r"'noise'.*allowed: torcs, lillicrap"),
+        ({"train_track": "monza"}, r"'train_track'.*unknown track 'monza'.*aalborg, alpine-1"),
+        ({"val_track": "nope.xml"}, r"'val_track'.*allowed: aalborg, alpine-1"),
+        ({"n_whales": 1}, r"'n_whales'.*>= 2"),
+        ({"n_iterations": 0}, r"'n_iterations'.*>= 1"),
+        ({"episodes": 0}, r"'episodes'.*>= 1"),
+        ({"seed": -1}, r"'seed'.*>= 0"),
+        ({"critic_hidden": (8, 8, 8)}, r"'critic_hidden'.*two widths"),
+        ({"actor_hidden": (0,)}, r"'actor_hidden'.*>= 1"),
+        ({"warmup_steps": 10_000, "episodes": 2, "max_steps": 10},
+         r"'warmup_steps'.*allowed: warmup_steps < 20"),
+        ({"total_steps": 50, "warmup_steps": 60}, r"'warmup_steps'.*< 50"),
+        ({"buffer_size": 100}, r"'buffer_size'.*>= 512"),
+        ({"checkpoint_every_s": -1.0}, r"'checkpoint_every_s'"),
+        ({"bogus": 1}, r"unknown option 'bogus'"),
+    ],
+)
+def test_bad_input_names_option_and_allowed_values(changes, pattern):
+    with pytest.raises(C.ConfigError, match=pattern):
+        C.resolve("smoke", changes)
+
+
+def test_track_may_be_an_existing_xml(tmp_path):
+    x = tmp_path / "t.xml"
+    x.write_text("<params/>")
+    assert C.resolve("smoke", {"train_track": str(x)}).train_track == str(x)
+
+
+def test_toml_errors(tmp_path):
+    with pytest.raises(C.ConfigError, match="'config': no such file"):
+        C.load_toml(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("n_whales = = 3")
+    with pytest.raises(C.ConfigError, match="not valid TOML"):
+        C.load_toml(bad)
+    unk = tmp_path / "unk.toml"
+    unk.write_text("whalez = 3")
+    with pytest.raises(C.ConfigError, match=r"unknown key\(s\) \['whalez'\]"):
+        C.load_toml(unk)
+
+
+def test_toml_round_trip_and_diff(tmp_path):
+    cfg = C.resolve("quick", {"seed": 7, "actor_hidden": (32, 16)})
+    f = tmp_path / "config.toml"
+    f.write_text(C.toml_text(cfg))
+    back = C.resolve(None, C.load_toml(f))
+    assert back == cfg.replace(run_dir="")
+    other = C.resolve("quick", {"seed": 8, "checkpoint_every_s": 1.0, "run_dir": "x"})
+    # run_dir / checkpoint interval / progress do not change results: not a difference
+    assert C.diff(cfg.to_dict(), other.to_dict()) == ["actor_hidden", "seed"]
+    assert C.from_dict(cfg.to_dict()) == cfg
+
+
+def test_budget_counts():
+    cfg = C.resolve("smoke", {"n_whales": 3, "n_iterations": 2, "episodes": 4, "max_steps": 50,
+                              "n_seeds": 2, "warmup_steps": 10, "val_episodes": 5,
+                              "val_max_steps": 7})
+    b = C.budget(cfg)
+    assert b["search_trainings"] == 6 and b["final_trainings"] == 4 and b["trainings"] == 10
+    assert b["train_env_steps_max"] == 10 * 200
+    assert b["updates_max"] == 10 * 190
+    assert b["val_env_steps_max"] == 4 * 5 * 7
+    steps = C.resolve("smoke", {"total_steps": 300})
+    assert C.training_steps_max(steps) == 300

@@ -1,0 +1,126 @@
+"""woa_jax.report and woa_jax.plots on a synthetic result with known answers (no training)."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from woa_jax import experiment, plots, report
+from woa_jax import space as sp
+
+
+def _validation(rng, k, scale):
+    r = rng.normal(scale, 10.0, k)
+    s = rng.integers(50, 500, k)
+    return {"episode_reward": r.tolist(), "episode_steps": s.tolist(),
+            "episode_distance": (s * 0.7).tolist(), "mean_reward_per_step": (r / s).tolist()}
+
+
+def _record(it, w, hp, fitness, n_ep=12):
+    return {"iteration": it, "whale": w, "eval_id": f"e{it}", "hparams": hp,
+            "fitness": fitness, "status": "ok" if np.isfinite(fitness) else "diverged",
+            "episodes": n_ep, "env_steps": 100 * n_ep, "updates": 90 * n_ep,
+            "episode_reward": list(np.linspace(0, np.nan_to_num(fitness, neginf=0) / n_ep, n_ep)),
+            "episode_steps": [100] * n_ep, "episode_distance": [50.0] * n_ep,
+            "episode_critic_loss": [1.0] * n_ep, "episode_actor_loss": [-1.0] * n_ep}
+
+
+@pytest.fixture
+def result():
+    rng = np.random.default_rng(0)
+    space = sp.preset("wide")
+    recs = []
+    for it in range(3):
+        for w in range(3):
+            hp = {"actor_lr": 1e-4 * (w + 1), "critic_lr": 1e-3, "gamma": 0.95 + 0.01 * it,
+                  "tau": 1e-3, "batch_size": 32 * (w + 1)}
+            fit = float(10 * it + w) if (it, w) != (1, 1) else float("-inf")
+            recs.append(_record(it, w, hp, fit))
+    best = recs[-1]
+    search = experiment.search_summary(None, recs, space)
+    runs = lambda scale, s0: [  # noqa: E731
+        {"seed": s, "lane": s0 + s, "train": _record(-1, s0 + s, best["hparams"], 5.0),
+         "validation": _validation(rng, 4, scale)} for s in range(2)]
+    final = {"optimised": {"hparams": best["hparams"], "runs": runs(100.0, 0)},
+             "reference": {"hparams": dict(report.REFERENCE_HP), "runs": runs(50.0, 2)}}
+    cfg = experiment.cfgmod.resolve("smoke")
+    return {"config": cfg.to_dict(), "search": search, "records": recs, "final": final,
+            "seeds": experiment.seeds_info(cfg), "timing": {"total_s": 1.0},
+            "machine": {"cpu count": "2"}, "command": "python -m woa_jax.run --preset smoke"}
+
+
+def test_search_summary_picks_best_finite_whale(result):
+    s = result["search"]
+    assert (s["best_iteration"], s["best_whale"]) == (2, 2)
+    assert s["best_values"]["batch_size"] == 96
+    assert [it["best_so_far"] for it in s["iterations"]] == [2.0, 12.0, 22.0]
+    assert s["iterations"][1]["fitness"][1] == float("-inf")
+
+
+def test_table6_is_max_min_over_all_validation_runs(result):
+    header, rows = report.table6(result)
+    opt = [r for r in rows if r[0] == "optimised"][0]
+    runs = result["final"]["optimised"]["runs"]
+    rew = np.concatenate([r["validation"]["episode_reward"] for r in runs])
+    gain = np.concatenate([r["validation"]["mean_reward_per_step"] for r in runs])
+    dist = np.concatenate([r["validation"]["episode_distance"] for r in runs])
+    col = {h: i for i, h in enumerate(header)}
+    assert opt[col["runs"]] == 8
+    assert opt[col["Max total rewards"]] == pytest.approx(rew.max())
+    assert opt[col["Min total rewards"]] == pytest.approx(rew.min())
+    assert opt[col["Max mean gain"]] == pytest.approx(gain.max())
+    assert opt[col["Min travel distance (m)"]] == pytest.approx(dist.min())
+    assert opt[col["Mean total rewards"]] == pytest.approx(rew.mean())
+
+
+def test_table5_reference_and_optimised(result):
+    header, rows = report.table5(result)
+    by = {r[0]: r for r in rows}
+    assert by["Batch size"][1] == 64 and by["Batch size"][2] == 96
+    assert by["γ"][1] == 0.99 and by["γ"][2] == pytest.approx(0.97)
+    assert by["α_actor"][3] == "[1e-5, 0.01]"
+
+
+def test_write_report_files(result, tmp_path):
+    report.write_report(tmp_path, result)
+    for name in ("table5.md", "table5.csv", "table6.md", "table6.csv", "whales.json",
+                 "whales.csv", "report.md"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    rows = list(csv.DictReader((tmp_path / "table6.csv").open()))
+    assert [r["Hyperparameter set"] for r in rows] == ["reference", "optimised"]
+    whales = json.loads((tmp_path / "whales.json").read_text())
+    assert len(whales) == 9 and whales[4]["status"] == "diverged"
+    wcsv = list(csv.DictReader((tmp_path / "whales.csv").open()))
+    assert wcsv[4]["fitness"] == "-inf" and wcsv[8]["batch_size"] == "96"
+    text = (tmp_path / "report.md").read_text()
+    assert "| optimised | 8 |" in text and "python -m woa_jax.run --preset smoke" in text
+    assert "is higher" in text  # optimised mean 100 vs reference 50 in this synthetic result
+    assert "search-range problem" not in text
+
+
+def test_at_bound_warning_in_report(result, tmp_path):
+    result["search"]["at_bound"]["gamma"] = True
+    report.write_report(tmp_path, result)
+    text = (tmp_path / "report.md").read_text()
+    assert "search-range problem" in text and "gamma" in text
+    assert "| γ | 0.99 | 0.97 | [0.9, 0.999] | yes |" in text
+
+
+def test_figures_are_non_empty_pngs(result, tmp_path):
+    paths = plots.write_figures(tmp_path, result)
+    assert len(paths) == 5
+    for p in paths:
+        data = p.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5_000, p.name
+
+
+def test_fmt():
+    assert report.fmt(1e-4) == "1e-4"
+    assert report.fmt(4.6e-3) == "4.6e-3"
+    assert report.fmt(1.2345e6) == "1.23e6"
+    assert report.fmt(64) == "64"
+    assert report.fmt(0.99) == "0.99"
+    assert report.fmt(float("-inf")) == "-inf"

@@ -1,0 +1,270 @@
+"""`python -m woa_jax.run`: the paper's experiment end to end (tune, validate, report, resume).
+
+WOA searches DDPG's five hyperparameters (fitness: a whale's accumulated training reward on
+the training track); the best whale's and the reference (Lillicrap) hyperparameters then
+train fresh agents over several seeds, validated greedily on the validation track; the run
+directory receives Tables 5 and 6, Figs. 4, 5 and 7, the WOA convergence and whale
+positions, every whale's record, and report.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+import time
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from woa_jax import config as cfgmod
+from woa_jax.config import HELP, PRESETS, ConfigError, ExperimentConfig
+
+# flag name -> config field (flags are the field names with dashes, except these)
+ALIASES = {"n_whales": "whales", "n_iterations": "iterations", "n_seeds": "seeds"}
+
+EPILOG = """presets:
+  smoke   plumbing check, every artefact in < 2 min on a 2-core CPU: 2 whales x 1 iteration,
+          2 episodes of <= 60 steps, tiny 32-unit networks (not Table 3), 1 seed.
+  quick   the default: real learning in well under an hour on a 2-core CPU (budget picked
+          from measured throughput; see docs/notes/issue-5.md): {quick}
+  paper   Section 5.2: 8 whales x 10 iterations, 2000 episodes of <= 100,000 steps, Table 3
+          networks (300/300, 600/600), 100,000-transition buffer; validation 10 episodes of
+          <= 10,000 steps. Meant for a GPU or a cluster.
+  Precedence: preset < --config FILE.toml < flags. The resolved config is written to
+  RUN_DIR/config.toml (reusable with --config).
+
+resume:
+  python -m woa_jax.run --resume RUN_DIR      continues a run killed at any moment from its
+  last checkpoint (WOA iteration, training chunk) and ends bitwise equal (CPU) to an
+  uninterrupted run; options that change results must match the stored config (the
+  differing keys are named). Ctrl-C stops cleanly after the current chunk, with a checkpoint.
+
+outputs (RUN_DIR): report.md, table5.md/.csv, table6.md/.csv, fig4_train_reward.png,
+  fig5_train_steps.png, fig7_validation.png, convergence.png, whale_positions.png,
+  whales.json/.csv, result.json, config.toml, plus checkpoints (woa/, evals/, final/).
+"""
+
+
+def _show(v: Any) -> str:
+    return ",".join(map(str, v)) if isinstance(v, tuple) else str(v)
+
+
+def _flag(field: str) -> str:
+    return "--" + ALIASES.get(field, field).replace("_", "-")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The CLI parser; every ExperimentConfig field is a flag (default: unset)."""
+    q = PRESETS["quick"]
+    quick = (f"{q['n_whales']} whales x {q['n_iterations']} iterations, "
+             + (f"{q['total_steps']} steps per whale" if q.get("total_steps")
+                else f"{q['episodes']} episodes of <= {q['max_steps']} steps")
+             + f", networks {q['actor_hidden']}/{q['critic_hidden']}, {q['n_seeds']} seeds")
+    p = argparse.ArgumentParser(
+        prog="python -m woa_jax.run",
+        description=__doc__.split("\n\n")[1] if "\n\n" in __doc__ else __doc__,
+        epilog=EPILOG.format(quick=quick),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--config", metavar="FILE.toml",
+                   help="TOML file of options: keys are the config names (as in a run's "
+                        "config.toml: the flags with underscores, and n_whales, n_iterations, "
+                        "n_seeds for --whales, --iterations, --seeds), plus a [ddpg] table "
+                        "of ddpg_jax.DDPGConfig fields")
+    p.add_argument("--resume", metavar="RUN_DIR", help="resume the run in RUN_DIR")
+    p.add_argument("--dry-run", action="store_true",
+                   help="validate the options, print the config and budget, and exit")
+    p.add_argument("--no-calibrate", action="store_true",
+                   help="skip the short timing calibration before the run")
+    p.add_argument("--ddpg", action="append", default=[], metavar="KEY=VALUE",
+                   help="set a ddpg_jax.DDPGConfig field (TOML value), e.g. --ddpg ou_dt=0.5")
+    for f in cfgmod.FIELD_NAMES:
+        if f in ("ddpg", "progress"):
+            continue
+        default = getattr(ExperimentConfig(), f)
+        kw: dict[str, Any] = {"dest": f, "default": None, "help": HELP.get(f, "")}
+        if f in PRESETS["quick"]:
+            kw["help"] += " [" + ", ".join(f"{n}: {_show(PRESETS[n][f])}" for n in PRESETS) + "]"
+        if f == "preset":
+            kw["choices"] = cfgmod.PRESET_NAMES
+        elif f in ("backend", "validate_backend"):
+            kw["choices"] = cfgmod.BACKENDS
+        elif f == "space":
+            kw["choices"] = cfgmod.SPACES
+        elif f == "noise":
+            kw["choices"] = cfgmod.NOISES
+        elif isinstance(default, bool):
+            pass
+        elif isinstance(default, int):
+            kw.update(type=int, metavar="N")
+        elif isinstance(default, float):
+            kw.update(type=float, metavar="X")
+        elif isinstance(default, tuple):
+            kw["metavar"] = "W,W"
+        elif f.endswith("track"):
+            kw["metavar"] = "TRACK"
+        p.add_argument(_flag(f), **kw)
+    p.add_argument("--compile-cache", metavar="DIR", default=None,
+                   help="JAX persistent compilation cache (default $WOA_JAX_COMPILE_CACHE or "
+                        "~/.cache/woa_jax/xla; 'off' to disable): later runs and resumes skip "
+                        "most of the compile time; results are unchanged")
+    p.add_argument("--no-progress", dest="progress", action="store_const", const=False,
+                   default=None, help="no live progress display (log lines only)")
+    return p
+
+
+def _ddpg_overrides(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"option 'ddpg': expected KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = tomllib.loads(f"v = {v}")["v"]
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"option 'ddpg': {v!r} is not a TOML value (for {k})") from err
+    return out
+
+
+def config_from_args(args: argparse.Namespace) -> tuple[ExperimentConfig, bool]:
+    """Resolve preset, TOML file and flags (and the stored config on --resume)."""
+    flags = {f: getattr(args, f, None) for f in cfgmod.FIELD_NAMES if f != "ddpg"}
+    toml = cfgmod.load_toml(args.config) if args.config else {}
+    extra = _ddpg_overrides(args.ddpg)
+    if extra:
+        flags["ddpg"] = {**toml.get("ddpg", {}), **extra}
+    if not args.resume:
+        return cfgmod.resolve(None, toml, flags), False
+    run_dir = Path(args.resume)
+    stored_path = run_dir / "config.toml"
+    if not stored_path.is_file():
+        raise ConfigError(f"option 'resume': {str(run_dir)!r} holds no config.toml; allowed: "
+                          "a run directory made by python -m woa_jax.run")
+    stored = cfgmod.load_toml(stored_path)
+    if flags.get("run_dir") and Path(flags["run_dir"]) != run_dir:
+        raise ConfigError("option 'run_dir': differs from --resume; give only --resume RUN_DIR")
+    flags["run_dir"] = str(run_dir)
+    explicit_preset = flags.get("preset") or toml.get("preset")
+    base = {} if explicit_preset else stored
+    cfg = cfgmod.resolve(stored.get("preset"), base, toml, flags)
+    differ = cfgmod.diff(stored, cfg.to_dict())
+    if differ:
+        detail = "; ".join(f"{k}: stored {stored.get(k)!r}, requested {cfg.to_dict()[k]!r}"
+                           for k in differ)
+        raise ConfigError(f"option 'resume': the requested config differs from the stored one "
+                          f"in {', '.join(differ)} ({detail}); refusing to resume")
+    return cfg, True
+
+
+def preflight(cfg: ExperimentConfig) -> None:
+    """Checks that need the packages (backend installed, DDPGConfig fields, tracks)."""
+    from woa_jax import experiment
+
+    experiment.check_backend(cfg.backend)
+    experiment.check_backend(cfg.resolved_validate_backend)
+    try:
+        experiment.ddpg_config(cfg, 512)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"option 'ddpg' (DDPGConfig): {err}") from err
+    try:
+        from sim_track import tracks
+    except ImportError:
+        return
+    load = getattr(tracks, "load_track", None)
+    if load is None:
+        return
+    for opt in ("train_track", "val_track"):
+        try:
+            load(getattr(cfg, opt))
+        except Exception as err:  # noqa: BLE001
+            raise ConfigError(f"option {opt!r}: cannot load track {getattr(cfg, opt)!r} "
+                              f"({err}); allowed: aalborg, alpine-1 or a TORCS track .xml") from err
+
+
+def _minutes(s: float) -> str:
+    return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min"
+
+
+def print_budget(cfg: ExperimentConfig, run_dir: Path, out: Any = sys.stdout) -> None:
+    """The run's work in trainings, env steps and updates (upper bounds)."""
+    b = cfgmod.budget(cfg)
+    per = (f"{cfg.total_steps} steps" if cfg.total_steps
+           else f"{cfg.episodes} episodes of <= {cfg.max_steps} steps")
+    print(f"woa_jax.run: preset {cfg.preset}, backend {cfg.backend}, run dir {run_dir}", file=out)
+    print(f"  trainings: {b['search_trainings']} in the search ({cfg.n_whales} whales x "
+          f"{cfg.n_iterations} iterations) + {b['final_trainings']} final (optimised and "
+          f"reference x {cfg.n_seeds} seeds) = {b['trainings']}, each {per}", file=out)
+    print(f"  env steps <= {b['train_env_steps_max']:,} in training + "
+          f"{b['val_env_steps_max']:,} in validation; agent updates <= {b['updates_max']:,}",
+          file=out)
+    print(f"  networks: actor {list(cfg.actor_hidden)}, critic {list(cfg.critic_hidden)}; "
+          f"buffer {cfg.buffer_size:,}; warm-up {cfg.warmup_steps} steps", file=out)
+
+
+def enable_compile_cache(path: str | None) -> str | None:
+    """Turn on JAX's persistent compilation cache at path (None: env var or default)."""
+    path = path or os.environ.get("WOA_JAX_COMPILE_CACHE") or str(
+        Path.home() / ".cache" / "woa_jax" / "xla")
+    if path.lower() in ("off", "none", "0", ""):
+        return None
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point; returns the exit status (2: bad input, 130: interrupted)."""
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser().parse_args(argv)
+    enable_compile_cache(args.compile_cache)
+    try:
+        cfg, resume = config_from_args(args)
+        preflight(cfg)
+        from woa_jax import experiment
+
+        command = "python -m woa_jax.run " + shlex.join(argv)
+        exp = experiment.Experiment(cfg, command=command.strip())
+        if args.dry_run:
+            print_budget(cfg, exp.run_dir)
+            print(cfgmod.toml_text(cfg))
+            return 0
+        exp.prepare(resume=resume)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print_budget(cfg, exp.run_dir)
+    if not args.no_calibrate:
+        t0 = time.monotonic()
+        cal = experiment.calibrate(exp)
+        est = experiment.estimate(cfg, cal)
+        print(f"  calibration ({time.monotonic() - t0:.1f} s): compile {cal['compile_s']:.1f} s,"
+              f" {cal['pop_steps_per_s']:.0f} population steps/s ({cfg.n_whales} whales)")
+        print(f"  estimated time <= {_minutes(est['total_s'])} (search <= "
+              f"{_minutes(est['search_s'])}, final <= {_minutes(est['final_s'])}, validation "
+              f"~{_minutes(est['validation_s'])}, compiles ~{_minutes(est['compile_s'])}); "
+              "episodes that end early make it shorter", flush=True)
+    experiment.install_sigint(exp)
+    try:
+        result = exp.run()
+    except experiment.Interrupted as err:
+        print(f"\ninterrupted: {err}\nresume with: python -m woa_jax.run --resume {exp.run_dir}",
+              file=sys.stderr)
+        return 130
+    s = result["search"]
+    best = ", ".join(f"{k}={v:.4g}" for k, v in s["best_values"].items())
+    print(f"best whale: fitness {s['best_fitness']:.4g}; {best}")
+    from woa_jax import report
+
+    print(report.verdict(result))
+    if s.get("warning"):
+        print(f"warning: {s['warning']}")
+    print(f"report: {exp.run_dir / 'report.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
