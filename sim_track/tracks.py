@@ -81,16 +81,20 @@ def _pose(sub: SubSegments, i: int, u: float) -> tuple[float, float, float]:
     return x0 + (np.sin(h) - np.sin(h0)) / k, y0 - (np.cos(h) - np.cos(h0)) / k, h
 
 
-def _edge_points(sub: SubSegments, i: int, j: int, off: float) -> np.ndarray:
-    """Edge points (offset ``off`` to the left) at the ends and middles of sub-segments i..j-1."""
-    pts = []
-    for m in range(i, j):
-        for u in (0.0, 0.5 * sub.length[m]):
-            x, y, h = _pose(sub, m, u)
-            pts.append((x - off * np.sin(h), y + off * np.cos(h)))
-    x, y, h = _pose(sub, j - 1, float(sub.length[j - 1]))
-    pts.append((x - off * np.sin(h), y + off * np.cos(h)))
-    return np.asarray(pts)
+def _all_edge_points(sub: SubSegments, off: float) -> np.ndarray:
+    """Edge points (offset ``off`` to the left) at every sub-segment's start, middle and end:
+    [n, 3, 2]."""
+    out = np.empty((sub.n, 3, 2))
+    for m in range(sub.n):
+        for col, u in enumerate((0.0, 0.5 * sub.length[m], sub.length[m])):
+            x, y, h = _pose(sub, m, float(u))
+            out[m, col] = (x - off * np.sin(h), y + off * np.cos(h))
+    return out
+
+
+def _edge_points(pts: np.ndarray, i: int, j: int) -> np.ndarray:
+    """Ordered edge points of sub-segments i..j-1: each start and middle, then the end."""
+    return np.concatenate([pts[i:j, :2].reshape(-1, 2), pts[j - 1, 2:]], 0)
 
 
 def _circle(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, float]:
@@ -101,7 +105,8 @@ def _circle(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, fl
     return c, float(np.hypot(*(p - c)))
 
 
-def _fit(sub: SubSegments, i: int, j: int, hw: float, tol: float):
+def _fit(sub: SubSegments, i: int, j: int, edge_pts: tuple[np.ndarray, np.ndarray],
+         tol: float):
     """Edge primitive for sub-segments [i, j), or None if its edges deviate more than ``tol``."""
     k = sub.curvature[i:j]
     if np.all(k == 0.0):
@@ -113,8 +118,8 @@ def _fit(sub: SubSegments, i: int, j: int, hw: float, tol: float):
     if float(np.sum(np.abs(k) * sub.length[i:j])) > MAX_ARC_SWEEP + 1e-9:
         return None
     sides = []
-    for off in (hw, -hw):
-        pts = _edge_points(sub, i, j, off)
+    for side_pts in edge_pts:
+        pts = _edge_points(side_pts, i, j)
         c, r = _circle(pts[0], pts[len(pts) // 2], pts[-1])
         if np.max(np.abs(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]) - r)) > tol:
             return None
@@ -125,11 +130,12 @@ def _fit(sub: SubSegments, i: int, j: int, hw: float, tol: float):
 def _primitives(sub: SubSegments, hw: float, tol: float) -> list[tuple[int, int, tuple]]:
     """Greedy runs [i, j) of sub-segments whose edges one line or circular arc fits."""
     runs = []
+    edge_pts = (_all_edge_points(sub, hw), _all_edge_points(sub, -hw))
     i = 0
     while i < sub.n:
-        j, best = i + 1, _fit(sub, i, i + 1, hw, tol=np.inf)
+        j, best = i + 1, _fit(sub, i, i + 1, edge_pts, tol=np.inf)
         while j < sub.n:
-            f = _fit(sub, i, j + 1, hw, tol)
+            f = _fit(sub, i, j + 1, edge_pts, tol)
             if f is None:
                 break
             j, best = j + 1, f
