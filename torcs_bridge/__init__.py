@@ -9,6 +9,12 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as _gym
+
+for _id, _track in (("Torcs-Aalborg-v0", "aalborg"), ("Torcs-Alpine1-v0", "alpine-1")):
+    if _id not in _gym.registry:
+        _gym.register(_id, entry_point="torcs_bridge.gym_env:TorcsEnv", kwargs={"track": _track})
+
 __all__ = ["TorcsBatchEnv", "TorcsEnv", "TorcsParams", "check_installed", "make_batch_env"]
 
 

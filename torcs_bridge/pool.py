@@ -242,8 +242,12 @@ class TorcsPool:
         self._start_episodes(list(range(self.n)))
         return np.asarray([s.core for s in self.slots], dtype=np.float64)
 
-    def step(self, actions: np.ndarray) -> dict[str, np.ndarray]:
-        """One step of all N cars with auto-reset; returns the arrays of the env API."""
+    def step(self, actions: np.ndarray, auto_reset: bool = True) -> dict[str, np.ndarray]:
+        """One step of all N cars; returns the arrays of the env API.
+
+        With auto_reset a finished car starts its next episode at once (out["obs"] is its
+        first observation); without, it stays ended until the next reset().
+        """
         actions = sobs.clip_action(np.asarray(actions, dtype=np.float64).reshape(self.n, 3))
         if any(s.cli is None for s in self.slots):
             raise RuntimeError("TorcsPool.step before reset")
@@ -278,10 +282,16 @@ class TorcsPool:
         if idx:
             for i in idx:
                 self._end_episode(i)
+            if not auto_reset:
+                out["obs"] = out["terminal_obs"]
+                return self._counters(out)
             self._start_episodes(idx)
             out["obs"] = raw_obs(np.asarray([s.core for s in self.slots], dtype=np.float64))
         else:
             out["obs"] = out["terminal_obs"]
+        return self._counters(out)
+
+    def _counters(self, out: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         out["t"] = np.asarray([s.t for s in self.slots], np.int32)
         out["no_progress_count"] = np.asarray([s.no_progress for s in self.slots], np.int32)
         return out

@@ -178,8 +178,9 @@ void open_socket()
     }
 }
 
-/* Receive one datagram within timeout_ms; returns its length, -1 on timeout; sets *trunc
- * when it was longer than the buffer. */
+/* Receive one datagram within timeout_ms; returns its length (0 for an empty datagram),
+ * -1 on timeout, -2 when nothing could be read after all; sets *trunc when it was longer
+ * than the buffer. */
 ssize_t recv_within(char *buf, size_t cap, double timeout_ms, sockaddr_in *from, bool *trunc)
 {
     pollfd pfd{R.fd, POLLIN, 0};
@@ -188,7 +189,7 @@ ssize_t recv_within(char *buf, size_t cap, double timeout_ms, sockaddr_in *from,
     if (rc <= 0) return -1;
     socklen_t fl = sizeof(*from);
     ssize_t n = recvfrom(R.fd, buf, cap, MSG_TRUNC | MSG_DONTWAIT, (sockaddr *)from, &fl);
-    if (n < 0) return n == -1 && (errno == EAGAIN || errno == EINTR) ? 0 : -1;
+    if (n < 0) return -2;
     *trunc = (size_t)n > cap;
     return (size_t)n > cap ? (ssize_t)cap : n;
 }
@@ -216,7 +217,7 @@ void wait_identification()
         sockaddr_in from{};
         bool trunc = false;
         ssize_t n = recv_within(buf, SCR_MAX_DGRAM + 1, left, &from, &trunc);
-        if (n <= 0) continue;
+        if (n == -1 || n == -2) continue;
         if (!trunc && n <= SCR_MAX_DGRAM && scr_parse_init(buf, (size_t)n, R.angles)) {
             R.client = from;
             R.identified = true;
@@ -238,7 +239,8 @@ void receive_action()
         sockaddr_in from{};
         bool trunc = false;
         ssize_t n = left > 0 ? recv_within(buf, SCR_MAX_DGRAM + 1, left, &from, &trunc) : -1;
-        if (n < 0) {
+        if (n == -2) continue;
+        if (n == -1) {
             if (R.lockstep) {
                 fprintf(stderr, "woa_scr: no action within %d ms at step %ld\n", R.step_ms,
                         R.steps);
@@ -247,7 +249,6 @@ void receive_action()
             R.timeouts++;
             return; /* scr mode: reuse the last action */
         }
-        if (n == 0) continue;
         double dummy[SCR_N_TRACK];
         if (same_client(from) && !trunc && scr_parse_init(buf, (size_t)n, dummy)) {
             continue; /* a repeated identification: already answered */

@@ -1,0 +1,123 @@
+"""Real TORCS: the robot under >= 10,000 bad datagrams, foreign senders, both timing modes."""
+
+from __future__ import annotations
+
+import random
+import socket
+import time
+
+import pytest
+
+from tests.test_torcs_protocol import VALID_ACTIONS, fuzz_corpus, python_verdict
+from torcs_bridge import paths, protocol
+from torcs_bridge.client import ScrClient
+from torcs_bridge.launcher import RaceConfig, TorcsProcess
+
+pytestmark = [
+    pytest.mark.torcs,
+    pytest.mark.skipif(
+        not paths.TORCS_BIN.exists(), reason=f"TORCS not installed ({paths.TORCS_BIN} missing)"
+    ),
+    pytest.mark.timeout(180),
+]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _robot_installed():
+    if not paths.installed():
+        pytest.fail("TORCS is installed but the robot is not: run python -m torcs_bridge.install")
+
+
+def _start(**kw) -> tuple[TorcsProcess, ScrClient]:
+    proc = TorcsProcess(RaceConfig(track="aalborg", **kw))
+    cli = ScrClient(proc.port, alive=proc.alive, timeout_s=20)
+    cli.identify(timeout_s=20)
+    return proc, cli
+
+
+def _batches(corpus: list[bytes]):
+    """Chunks small enough for the kernel's default socket buffer (no drops)."""
+    batch, size = [], 0
+    for d in corpus:
+        batch.append(d)
+        size += len(d) + 1024
+        if len(batch) == 100 or size > 120_000:
+            yield batch
+            batch, size = [], 0
+    if batch:
+        yield batch
+
+
+def test_robot_ignores_and_counts_10000_bad_datagrams():
+    bad = [d for d in fuzz_corpus(16_000, seed=5) if python_verdict(d) == "X"][:10_500]
+    bad += [b"", b"(" * 999, b"x" * 1001, random.Random(0).randbytes(60_000)]
+    assert len(bad) >= 10_000
+    proc, cli = _start()
+    try:
+        s = cli.recv_sensors()
+        ignored = s["scrIgnored"][0]
+        steps = 0
+        for batch in _batches(bad):
+            for d in batch:
+                cli.send(d)
+            s = cli.step(0.0, 0.2, 0.0, 1)  # the next valid exchange still works
+            steps += 1
+            assert s["scrIgnored"][0] == ignored + len(batch)
+            ignored = s["scrIgnored"][0]
+        assert ignored >= 10_000 and proc.alive()
+        # a datagram from another socket, even a valid action, is ignored and counted
+        other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        other.sendto(VALID_ACTIONS[0], ("127.0.0.1", proc.port))
+        other.close()
+        s = cli.step(0.0, 0.2, 0.0, 1)
+        assert s["scrIgnored"][0] == ignored + 1
+        assert cli.end_episode(wait_s=10)
+        proc.proc.wait(10)
+        assert proc.returncode() == 0
+        assert f"steps={steps + 2}" in proc.stderr_tail()
+    finally:
+        proc.close()
+
+
+def test_lockstep_deadline_ends_with_error_status():
+    proc, cli = _start(step_ms=300)
+    try:
+        cli.recv_sensors()
+        time.sleep(1.0)  # no action: the robot must not reuse the last one
+        proc.proc.wait(10)
+        assert proc.returncode() == 3
+        assert "lockstep deadline" in proc.describe_exit()
+        assert "no action within 300 ms" in proc.stderr_tail()
+    finally:
+        proc.close()
+
+
+def test_identification_deadline():
+    proc = TorcsProcess(RaceConfig(track="aalborg", ident_ms=300))
+    try:
+        proc.proc.wait(20)
+        assert proc.returncode() == 4
+    finally:
+        proc.close()
+
+
+def test_scr_mode_reuses_last_action_and_counts_timeouts():
+    proc, cli = _start(mode="scr", step_ms=2)
+    try:
+        cli.recv_sensors()
+        cli.send(protocol.encode_action(0.0, 1.0, 0.0, 1))
+        time.sleep(0.3)  # the race runs on without us, with full throttle reused
+        latest = cli.drain_latest()
+        s = protocol.decode_sensors(latest)
+        assert s["scrTimeouts"][0] > 10
+        assert s["speedX"][0] > 5.0
+        assert cli.end_episode(wait_s=10)
+    finally:
+        proc.close()
+
+
+def test_bad_track_and_mode_are_clear_errors():
+    with pytest.raises(ValueError, match="track"):
+        RaceConfig(track="nowhere")
+    with pytest.raises(ValueError, match="mode"):
+        RaceConfig(mode="fast")
