@@ -167,7 +167,7 @@ def init(key: jax.Array, params: WOAParams, initial: jax.Array | None = None) ->
     )
 
 
-def _coefficients(key, a, a2, n_dims: int, per_dimension: bool):
+def draw_coefficients(key, a, a2, n_dims: int, per_dimension: bool):
     """Draw A, C ([D] or scalar), l and p for one whale (Eq. 3-4, 6; reference l)."""
     k_r1, k_r2, k_l, k_p = jax.random.split(key, 4)
     shape = (n_dims,) if per_dimension else ()
@@ -202,7 +202,7 @@ def move_whale(
     n, d = population.shape
     per_dim = params.variant == "per_dimension"
     k_coef, k_rand = jax.random.split(key)
-    big_a, big_c, l, p = _coefficients(k_coef, a, a2, d, per_dim)
+    big_a, big_c, l, p = draw_coefficients(k_coef, a, a2, d, per_dim)
     if per_dim:
         x_rand = population[jax.random.randint(k_rand, (), 0, n)]
     else:
