@@ -145,10 +145,9 @@ class Trainer:
                 and int(cap) != config.max_episode_steps):
             raise ValueError(f"DDPGConfig.max_episode_steps={config.max_episode_steps} but "
                              f"env_params.max_steps={cap}; they must be equal")
-        self.trace_count = {"init": 0, "step": 0, "run": 0}
+        self.trace_count = {"init": 0, "step": 0}
         self._init = jax.jit(self._init_impl)
         self._chunk = jax.jit(self._chunk_impl)
-        self._run = jax.jit(self._run_impl)
 
     # ---- one env step of the whole population -------------------------------------------
     def _step(self, st: TrainState, env_params: Any) -> TrainState:
@@ -220,12 +219,6 @@ class Trainer:
 
         return jax.lax.while_loop(cond, body, (jnp.int32(0), st))[1]
 
-    def _run_impl(self, key: jax.Array, hp: HParams, env_params: Any) -> TrainState:
-        self.trace_count["run"] += 1
-        st = self._init_impl(key, hp, env_params)
-        return jax.lax.while_loop(lambda s: ~_all_done(s),
-                                  lambda s: self._step(s, env_params), st)
-
     # ---- public API ----------------------------------------------------------------------
     def _prep(self, key: jax.Array, hp: HParams) -> tuple[jax.Array, HParams]:
         hp = HParams.create(hp.actor_lr, hp.critic_lr, hp.gamma, hp.tau, hp.batch_size)
@@ -257,9 +250,11 @@ class Trainer:
         return results_from_stats(state.stats)
 
     def run(self, hp: HParams, key: jax.Array) -> TrainState:
-        """The whole training in one jitted call; returns the final state."""
-        key, hp = self._prep(key, hp)
-        return self._run(key, hp, self.env_params)
+        """The whole training (init, then run_chunk until done); returns the final state."""
+        state = self.init(key, hp)
+        while not self.is_done(state):
+            state = self.run_chunk(state)
+        return state
 
     def __call__(self, hp: HParams, key: jax.Array) -> dict[str, np.ndarray]:
         """Train the population to the end and return ``results``."""
