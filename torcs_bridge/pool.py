@@ -206,6 +206,7 @@ class TorcsPool:
         """Relaunch slot i and replay its episode; the current message, or None (cut)."""
         s = self.slots[i]
         history, expected = list(s.history), list(s.core)
+        t, no_progress = s.t, s.no_progress
         while s.retries < self.max_retries:
             s.retries += 1
             self.stats.retries += 1
@@ -223,7 +224,7 @@ class TorcsPool:
                     s.cli.send(act)
                     core = s.cli.recv_core()
                     self.stats.replayed_steps += 1
-                s.history, s.core = history, core
+                s.history, s.core, s.t, s.no_progress = history, core, t, no_progress
                 return core
             except (TorcsDied, TorcsTimeout, TorcsError, protocol.ProtocolError, EpisodeOver):
                 self.stats.faults_detected += 1

@@ -1,0 +1,175 @@
+"""Real TORCS: the batched io_callback env in a jitted scan, two instances in parallel,
+kill-and-recover, SCR-mode invalid episodes, and the gymnasium env checker."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from torcs_bridge import paths
+from torcs_bridge.batch_env import TorcsBatchEnv
+from torcs_bridge.launcher import RaceConfig
+from torcs_bridge.pool import EpisodeRules, TorcsPool
+
+pytestmark = [
+    pytest.mark.torcs,
+    pytest.mark.skipif(
+        not paths.TORCS_BIN.exists(), reason=f"TORCS not installed ({paths.TORCS_BIN} missing)"
+    ),
+    pytest.mark.timeout(240),
+]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _robot_installed():
+    if not paths.installed():
+        pytest.fail("TORCS is installed but the robot is not: run python -m torcs_bridge.install")
+
+
+def axis_policy(obs: jax.Array) -> jax.Array:
+    """Steer back to the axis (SCR signs), light throttle: a car that stays on the road."""
+    steer = jnp.clip(obs[:, 0] * 10.0 - obs[:, 20] * 0.1, -1.0, 1.0)
+    return jnp.stack([steer, jnp.full_like(steer, 0.4), jnp.zeros_like(steer)], axis=1)
+
+
+def test_batched_env_in_jitted_scan_two_instances():
+    n, steps, max_steps = 2, 400, 150
+    benv = TorcsBatchEnv(n)
+    params = benv.default_params(track="aalborg", max_steps=max_steps)
+    traces = {"n": 0}
+
+    @jax.jit
+    def rollout(keys):
+        traces["n"] += 1
+        obs, st = benv.reset(keys, params)
+
+        def body(c, _):
+            obs, st = c
+            a = axis_policy(obs)
+            # one car brakes hard and never moves: the no-progress rule ends its episodes
+            a = a.at[1].set(jnp.array([0.0, 0.0, 1.0]))
+            obs2, st2, r, te, tr, info = benv.step(keys, st, a, params)
+            return (obs2, st2), (obs, obs2, r, te, tr, info, st2.t)
+
+        return jax.lax.scan(body, (obs, st), None, length=steps)
+
+    try:
+        keys = jax.random.split(jax.random.key(0), n)
+        _, (obs_in, obs_out, r, te, tr, info, t) = jax.device_get(rollout(keys))
+        assert obs_out.shape == (steps, n, 29) and obs_out.dtype == np.float32
+        assert r.shape == (steps, n) and te.dtype == np.bool_
+        # car 0: truncated every max_steps steps, never terminated
+        assert not te[:, 0].any() and tr[:, 0].sum() == steps // max_steps
+        assert np.flatnonzero(tr[:, 0])[0] == max_steps - 1
+        # car 1: terminated by no progress after 100 steps, then again
+        assert te[:, 1].sum() >= 3 and info["no_progress"][:, 1].sum() == te[:, 1].sum()
+        done = te | tr
+        # auto-reset: after done the obs is a start obs; terminal_obs is the pre-reset one
+        first = obs_in[0]
+        np.testing.assert_array_equal(obs_out[done[:, 0], 0], np.broadcast_to(
+            first[0], obs_out[done[:, 0], 0].shape))
+        assert (info["terminal_obs"][done] != obs_out[done]).any()
+        np.testing.assert_array_equal(info["terminal_obs"][~done], obs_out[~done])
+        # distance: the sum over an episode is the metres raced
+        ep = slice(0, max_steps)
+        assert info["distance"][ep, 0].sum() == pytest.approx(
+            info["distance_raced"][max_steps - 1, 0], abs=0.05)
+        assert info["distance"][ep, 0].sum() > 5.0  # from rest, 3 s at 40 % throttle
+        assert (t[:, 0][done[:, 0]] == 0).all()
+        # deterministic: every episode of car 0 is the same
+        np.testing.assert_array_equal(r[0:max_steps, 0], r[max_steps:2 * max_steps, 0])
+        # a second call runs again without re-tracing
+        rollout(keys)
+        assert traces["n"] == 1 and benv.calls["reset"] == 2
+        assert benv.pool.stats.spare_hits > 0
+    finally:
+        benv.close()
+
+
+def _run_pool(kill_at: int | None, steps: int = 300) -> tuple[np.ndarray, TorcsPool]:
+    pool = TorcsPool(1, prelaunch=False)
+    try:
+        core = pool.reset("aalborg", EpisodeRules(max_steps=10_000))
+        obs = [core[0, :29]]
+        o = pool.step(np.zeros((1, 3)))["obs"]
+        for k in range(steps):
+            if k == kill_at:
+                pool.kill_slot(0)
+            a = np.array([[np.clip(o[0, 0] * 10 - o[0, 20] * 0.1, -1, 1), 0.4, 0.0]])
+            out = pool.step(a)
+            assert not (out["terminated"] | out["truncated"]).any()
+            o = out["obs"]
+            obs.append(o[0])
+        return np.asarray(obs), pool
+    finally:
+        pool.close()
+
+
+def test_kill_and_recover_replays_the_episode_exactly():
+    ref, _ = _run_pool(None)
+    got, pool = _run_pool(kill_at=150)
+    st = pool.stats
+    # replayed: the first step, 150 more, and the one whose answer was lost
+    assert st.faults_detected == 1 and st.retries == 1 and st.replayed_steps == 152
+    assert st.replay_mismatches == 0 and st.episodes_cut == 0 and st.episodes == 1
+    np.testing.assert_array_equal(got, ref)  # the whale's episode goes on as if nothing happened
+
+
+def test_other_instances_carry_on_when_one_is_killed():
+    pool = TorcsPool(2, prelaunch=False)
+    try:
+        pool.reset("aalborg", EpisodeRules(max_steps=10_000))
+        a = np.array([[0.0, 0.3, 0.0], [0.0, 0.3, 0.0]])
+        for _ in range(20):
+            pool.step(a)
+        other_pid = pool.slots[1].proc.proc.pid
+        pool.kill_slot(0)
+        out = pool.step(a)
+        assert not out["fault"].any() and pool.stats.retries == 1
+        assert pool.slots[1].proc.proc.pid == other_pid  # untouched
+        assert pool.slots[0].t == pool.slots[1].t == 21
+    finally:
+        pool.close()
+
+
+def test_scr_mode_episode_with_timeouts_is_invalid_and_retried():
+    pool = TorcsPool(1, race=RaceConfig(mode="scr", step_ms=0), prelaunch=False,
+                     max_timeouts=0)
+    try:
+        pool.reset("aalborg", EpisodeRules(max_steps=10_000))
+        invalid = False
+        for _ in range(50):
+            out = pool.step(np.array([[0.0, 0.3, 0.0]]))
+            if out["invalid"][0]:
+                invalid = True
+                assert out["truncated"][0] and not out["terminated"][0]
+                break
+        assert invalid and pool.stats.invalid_episodes >= 1 and pool.stats.episodes >= 2
+    finally:
+        pool.close()
+
+
+def test_gym_env_passes_checker_and_drives():
+    from gymnasium.utils.env_checker import check_env
+
+    import torcs_bridge  # noqa: F401  (registers the ids)
+
+    env = gym.make("Torcs-Aalborg-v0", max_steps=60)
+    try:
+        check_env(env.unwrapped, skip_render_check=True)
+        obs, _ = env.reset(seed=0)
+        total, n = 0.0, 0
+        while True:
+            obs, r, te, tr, info = env.step(np.array([0.0, 0.5, 0.0], np.float32))
+            total, n = total + r, n + 1
+            if te or tr:
+                break
+        assert (n, te, tr) == (60, False, True) and total > 0.0
+        with pytest.raises(RuntimeError, match="reset"):
+            env.step(np.zeros(3, np.float32))
+    finally:
+        env.close()
+    assert "Torcs-Alpine1-v0" in gym.registry
