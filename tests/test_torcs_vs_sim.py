@@ -1,0 +1,82 @@
+"""Real TORCS vs the JAX car (sim_track) at the start pose: same units and signs.
+
+Tolerances (observation units) and the differences that remain, on Aalborg, where TORCS
+puts the car on the start line and on the axis as the JAX car:
+- TORCS' car has settled on its suspension by t = 0.02 s: heading 0.003 rad left of the
+  axis, 3 mm off it, wheels spinning at a few rad/s; the JAX car is exact (0, 0, 0).
+- Rangefinders: single rays differ by up to ~8 % (a heading error of 0.003 rad moves the
+  hit point of a grazing ray by metres); the mean of each mirrored pair cancels that to
+  first order and agrees within 1 % for rays shorter than 130 m.
+- rpm at idle: TORCS 942 (SCR units: engine rad/s x 10), the JAX car 1000.
+On Alpine-1 the track file forces a two-row grid 4 m before the line with pole on the left,
+so TORCS starts 2 m left of the axis (trackPos 0.33): not compared here.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+from sim_track import obs as sobs
+from sim_track.env import SimTrackEnv
+from torcs_bridge import paths
+from torcs_bridge.pool import EpisodeRules, TorcsPool, raw_obs
+
+pytestmark = [
+    pytest.mark.torcs,
+    pytest.mark.skipif(
+        not paths.TORCS_BIN.exists(), reason=f"TORCS not installed ({paths.TORCS_BIN} missing)"
+    ),
+    pytest.mark.timeout(120),
+]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _robot_installed():
+    if not paths.installed():
+        pytest.fail("TORCS is installed but the robot is not: run python -m torcs_bridge.install")
+
+
+@pytest.fixture(scope="module")
+def start_obs():
+    env = SimTrackEnv()
+    o_jax, _ = env.reset(jax.random.key(0), env.default_params(track="aalborg"))
+    pool = TorcsPool(1, prelaunch=False)
+    try:
+        o_torcs = raw_obs(pool.reset("aalborg", EpisodeRules()))[0]
+    finally:
+        pool.close()
+    return np.asarray(o_jax, np.float64), o_torcs.astype(np.float64)
+
+
+def test_scalars_agree(start_obs):
+    j, t = start_obs
+    assert abs(t[0] - j[0]) < 0.002  # angle / pi
+    assert abs(t[20] - j[20]) < 0.005  # trackPos
+    np.testing.assert_allclose(t[sobs.SPEED], j[sobs.SPEED], atol=0.002)  # km/h / 300
+    np.testing.assert_allclose(t[sobs.WHEEL_SPIN], j[sobs.WHEEL_SPIN], atol=0.06)
+    assert abs(t[28] - j[28]) < 0.01  # rpm / 10000
+
+
+def test_rangefinders_agree(start_obs):
+    j, t = start_obs
+    jt, tt = j[sobs.TRACK] * 200, t[sobs.TRACK] * 200
+    near = jt < 50
+    np.testing.assert_allclose(tt[near], jt[near], rtol=0.08)
+    pair_t = (tt + tt[::-1]) / 2
+    pair_j = (jt + jt[::-1]) / 2
+    short = jt < 130
+    np.testing.assert_allclose(pair_t[short], pair_j[short], rtol=0.01)
+
+
+def test_signs_follow_the_project_convention(start_obs):
+    """+ angles to the left (sim_track) although SCR counts rangefinders + to the right."""
+    _, t = start_obs
+    tt = t[sobs.TRACK] * 200
+    angle, track_pos = t[0] * np.pi, t[20]
+    # TORCS' own car: heading left of the axis (angle = tangent - yaw < 0), a bit left of it
+    assert angle < 0 and track_pos > 0
+    # so its left rays (+ angles, the second half) are the shorter of each mirrored pair
+    assert tt[18] < tt[0]  # +/-45 deg: the car is nearer the left edge
+    assert tt[12] < tt[6]  # +/-1.7 deg: grazing rays, pointing left hits the edge sooner
