@@ -13,8 +13,9 @@ import jax.numpy as jnp
 
 from sim_track.tracks import Track
 
-LOC_BACK = 2  # sub-segments searched behind the last known one
-LOC_AHEAD = 5  # ... and ahead of it (the car moves < 2 m per 20 ms step)
+# Sub-segments searched around the last known one (the car moves < 2 m per 20 ms step),
+# nearest first so that ties (a point on a shared boundary) keep the current one.
+LOC_OFFSETS = (0, 1, -1, 2, -2, 3, 4, 5)
 _EPS = 1e-6
 
 
@@ -69,7 +70,7 @@ def localise(track: Track, seg: jax.Array, x: jax.Array, y: jax.Array) -> tuple[
       (m, + left), arc length from the start line (m) and the track heading there (rad).
     """
     n = track.n_seg
-    cand = (seg + jnp.arange(-LOC_BACK, LOC_AHEAD + 1)) % n
+    cand = (seg + jnp.asarray(LOC_OFFSETS)) % n
     u, d = project(track, cand, x, y)
     outside = jnp.maximum(jnp.maximum(-u, u - track.seg_len[cand]), 0.0)
     best = jnp.argmin(outside)

@@ -1,0 +1,121 @@
+"""Car physics: straight line, steady circle, braking, grip limit, gearbox, wheel speeds."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sim_track.car import car_at_rest, car_step, default_car
+
+DT = jnp.float32(0.02)
+
+
+def _drive(car, state, action, n):
+    """Run n steps under a constant action; return the stacked states."""
+    act = jnp.asarray(action, jnp.float32)
+
+    def body(s, _):
+        s = car_step(s, act, car, DT)
+        return s, s
+
+    return jax.lax.scan(body, state, None, length=n)[1]
+
+
+def _moving(car, u, yaw=0.0):
+    return car_at_rest(0.0, 0.0, yaw, car).replace(u=jnp.float32(u))
+
+
+def test_straight_line_at_constant_speed():
+    car = default_car(drag=0.0, rolling=0.0)
+    tr = _drive(car, _moving(car, 20.0, yaw=0.3), [0.0, 0.0, 0.0], 250)
+    np.testing.assert_allclose(np.asarray(tr.u), 20.0, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(tr.yaw), 0.3, atol=1e-7)
+    dist = np.hypot(np.asarray(tr.x[-1]), np.asarray(tr.y[-1]))
+    assert dist == pytest.approx(20.0 * 250 * 0.02, rel=1e-5)
+    assert np.arctan2(tr.y[-1], tr.x[-1]) == pytest.approx(0.3, abs=1e-6)
+    assert np.abs(np.asarray(tr.v)).max() == 0.0
+
+
+def test_constant_steer_traces_the_kinematic_circle():
+    car = default_car(drag=0.0, rolling=0.0)
+    steer = 0.5
+    radius = float(car.wheelbase / np.tan(steer * car.steer_lock))
+    u = 6.0  # slow: the grip limit is far away
+    n = int(2 * np.pi * radius / u / 0.02)
+    tr = _drive(car, _moving(car, u), [steer, 0.0, 0.0], n)
+    x, y = np.asarray(tr.x), np.asarray(tr.y)
+    # left turn from the origin heading +x: centre at (0, R)
+    r = np.hypot(x, y - radius)
+    assert np.abs(r - radius).max() < 0.02 * radius
+    assert np.hypot(x[-1], y[-1]) < 0.05 * radius  # back where it started
+    assert np.abs(np.asarray(tr.v)).max() < 0.05
+
+
+def test_braking_stops_the_car():
+    car = default_car()
+    tr = _drive(car, _moving(car, 30.0), [0.0, 0.0, 1.0], 400)
+    u = np.asarray(tr.u)
+    assert u[-1] == 0.0 and u.min() >= 0.0
+    assert np.all(np.diff(u) <= 1e-6)
+    stop = float(tr.x[-1])
+    assert 30.0**2 / (2 * 20.0) < stop < 30.0**2 / (2 * 8.0)  # 8 .. 20 m/s^2 average
+    assert np.ptp(np.asarray(tr.x[-50:])) == 0.0  # stays stopped
+
+
+def test_grip_limit_makes_a_too_fast_corner_slide():
+    car = default_car()
+    steer = 0.5
+    kin_radius = float(car.wheelbase / np.tan(steer * car.steer_lock))
+    slow = _drive(car, _moving(car, 5.0), [steer, 0.0, 0.0], 100)
+    fast = _drive(car, _moving(car, 35.0), [steer, 0.0, 0.0], 50)
+    assert np.abs(np.asarray(slow.v)).max() < 0.05
+    v = np.asarray(fast.v)
+    assert v.min() < -1.0  # slides to the outside (right) of a left turn
+    # the path bends far less than the kinematic radius asks
+    path_curv = np.abs(np.diff(np.unwrap(np.arctan2(np.diff(fast.y), np.diff(fast.x)))))
+    path_radius = np.mean(np.hypot(np.diff(fast.x), np.diff(fast.y))[1:] / path_curv)
+    assert path_radius > 3.0 * kin_radius
+    a_lat = np.mean(np.asarray(fast.u[10:]) ** 2 / path_radius)
+    assert a_lat < 1.5 * float(car.mu) * (9.81 + float(car.downforce) * 35.0**2 / 1150.0)
+
+
+def test_gearbox_and_engine_speed():
+    car = default_car()
+    tr = _drive(car, car_at_rest(0.0, 0.0, 0.0, car), [0.0, 1.0, 0.0], 1500)
+    gear = np.asarray(tr.gear)
+    assert gear[0] == 1 and gear[-1] >= 5
+    assert np.all(np.diff(gear) >= 0)  # only up-shifts under full throttle on a straight
+    omega = np.asarray(tr.omega)
+    assert omega.min() >= float(car.idle) - 1e-3
+    assert omega.max() <= 1.02 * float(car.rev_limit) + 1e-3
+    u = np.asarray(tr.u)
+    assert 60.0 < u[-1] < 100.0  # 216 .. 360 km/h after 30 s
+    spin = np.asarray(tr.wheel_spin)
+    np.testing.assert_allclose(spin[:, 0], u / float(car.wheel_radius), rtol=1e-5)
+    assert np.all(spin[:50, 2] > spin[:50, 0])  # rear wheels spin when launching
+
+
+def test_wheel_speeds_in_a_turn():
+    car = default_car(drag=0.0, rolling=0.0)
+    tr = _drive(car, _moving(car, 6.0), [0.4, 0.0, 0.0], 20)
+    fr, fl, rr, rl = np.asarray(tr.wheel_spin[-1])
+    assert fr > fl and rr > rl  # outer (right) wheels of a left turn turn faster
+
+
+def test_actions_are_clipped_by_the_env():
+    from sim_track.env import SimTrackEnv
+
+    env = SimTrackEnv()
+    params = env.default_params("aalborg")
+    obs, st = env.reset(jax.random.key(0), params)
+    k = jax.random.key(1)
+    a = env.step(k, st, jnp.array([5.0, 2.0, -1.0]), params)
+    b = env.step(k, st, jnp.array([1.0, 1.0, 0.0]), params)
+    np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))
+
+
+def test_unknown_car_constant_is_an_error():
+    with pytest.raises(ValueError, match="wheelbase"):
+        default_car(wheel_base=2.0)
