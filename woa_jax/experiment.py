@@ -81,17 +81,9 @@ def jaxsim_env(track: str, max_steps: int, n: int, purpose: str) -> tuple[Any, A
 
 def torcs_env(track: str, max_steps: int, n: int, purpose: str) -> tuple[Any, Any]:
     """Real TORCS (torcs_bridge): n instances behind one io_callback: (benv, env_params)."""
-    try:
-        import torcs_bridge
-    except ImportError as err:  # pragma: no cover - depends on the install
-        raise RuntimeError(f"backend 'torcs' needs torcs_bridge: {err}") from err
-    factory = getattr(torcs_bridge, "make_batch_env", None)
-    if factory is None:
-        raise RuntimeError(
-            "backend 'torcs': torcs_bridge.make_batch_env is not available in this checkout; "
-            "allowed backends now: jaxsim"
-        )
-    return factory(track=track, max_steps=max_steps, n=n)
+    import torcs_bridge
+
+    return torcs_bridge.make_batch_env(track=track, max_steps=max_steps, n=n, purpose=purpose)
 
 
 ENV_FACTORIES: dict[str, EnvFactory] = {"jaxsim": jaxsim_env, "torcs": torcs_env}
@@ -105,14 +97,8 @@ def check_backend(name: str) -> None:
         import torcs_bridge
     except ImportError as err:
         raise cfgmod.ConfigError(f"option 'backend': torcs needs torcs_bridge ({err})") from err
-    checker = getattr(torcs_bridge, "check_installed", None)
-    if checker is None:
-        raise cfgmod.ConfigError(
-            "option 'backend': torcs is not available in this checkout (torcs_bridge has no "
-            "batched env yet); allowed: jaxsim"
-        )
     try:
-        checker()
+        torcs_bridge.check_installed()
     except Exception as err:
         raise cfgmod.ConfigError(
             f"option 'backend': TORCS or the project's robot is not installed ({err}); "
@@ -160,6 +146,20 @@ class Engine:
             env_factory if env_factory is not None and same
             else ENV_FACTORIES[cfg.resolved_validate_backend])
         self._trainers: dict[tuple, Any] = {}
+        self._envs: list[Any] = []
+
+    def _env(self, factory: EnvFactory, track: str, max_steps: int, n: int, purpose: str):
+        benv, params = factory(track, max_steps, n, purpose)
+        self._envs.append(benv)
+        return benv, params
+
+    def close(self) -> None:
+        """Close the envs that hold resources (TORCS processes)."""
+        for benv in self._envs:
+            close = getattr(benv, "close", None)
+            if callable(close):
+                close()
+        self._envs.clear()
 
     def trainer(self, n: int, max_batch: int):
         """The population trainer for n whales on the training track (cached)."""
@@ -167,16 +167,17 @@ class Engine:
         if k not in self._trainers:
             import ddpg_jax
 
-            benv, params = self.env_factory(self.cfg.train_track, self.cfg.max_steps, n,
-                                            "train")
+            benv, params = self._env(self.env_factory, self.cfg.train_track,
+                                     self.cfg.max_steps, n, "train")
             self._trainers[k] = ddpg_jax.make_train(ddpg_config(self.cfg, max_batch), benv,
                                                     params)
         return self._trainers[k]
 
     def evaluate(self, key: jax.Array, trainer: Any, state: Any) -> dict[str, np.ndarray]:
         """Greedy validation of every lane of a trained state: arrays [n, val_episodes]."""
-        benv, params = self.val_env_factory(self.cfg.val_track, self.cfg.val_max_steps,
-                                            int(state.hp.actor_lr.shape[0]), "validate")
+        benv, params = self._env(self.val_env_factory, self.cfg.val_track,
+                                 self.cfg.val_max_steps, int(state.hp.actor_lr.shape[0]),
+                                 "validate")
         from ddpg_jax.evaluate import evaluate
 
         out = evaluate(key, benv, params, state.learner.actor, trainer.config,
@@ -441,9 +442,12 @@ class Experiment:
     def run(self) -> dict[str, Any]:
         """All stages; writes result.json, tables, figures and report.md; returns the result."""
         t0 = time.monotonic()
-        with self.progress:
-            search = self.search()
-            final = self.final(search)
+        try:
+            with self.progress:
+                search = self.search()
+                final = self.final(search)
+        finally:
+            self.engine.close()
         result = {
             "command": self.command or "python -m woa_jax.run",
             "config": self.cfg.to_dict(),

@@ -1,0 +1,185 @@
+"""woa_jax.experiment on a probe env with known answers (real WOA and real DDPG, in-process).
+
+CountdownEnv gives reward 1 per step for `horizon` steps, so every quantity of the protocol
+is known: a whale's fitness is its number of steps, a greedy validation episode's total
+reward and steps equal the horizon.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from ddpg_jax.env_api import vmap_env
+from ddpg_jax.probe_envs import CountdownEnv
+from woa_jax import config as C
+from woa_jax import experiment
+from woa_jax import space as sp
+
+H = 8  # probe episode length
+
+
+ENV = CountdownEnv(horizon=H)  # one instance: jitted programs are cached per env
+
+
+def probe_factory(track, max_steps, n, purpose):
+    return vmap_env(ENV), ENV.default_params(max_steps=H)
+
+
+SHARED_TRAINERS: dict = {}  # compiled once for the module (all tests use _cfg())
+CURRENT: list = [None]
+
+
+class CountingEngine(experiment.Engine):
+    """Counts run_chunk calls and can request a stop (like SIGINT) after k of them."""
+
+    def __init__(self, cfg, stop_after=None):
+        super().__init__(cfg, env_factory=probe_factory)
+        self._trainers = SHARED_TRAINERS
+        self.chunks = 0
+        self.stop_after = stop_after
+        self.exp = None
+        CURRENT[0] = self
+
+    def on_chunk(self):
+        self.chunks += 1
+        if self.stop_after is not None and self.chunks >= self.stop_after:
+            self.exp.stop_requested = True
+
+    def trainer(self, n, max_batch):
+        tr = super().trainer(n, max_batch)
+        if getattr(tr, "_counted", False):
+            return tr
+        inner = tr.run_chunk
+
+        def run_chunk(state):
+            CURRENT[0].on_chunk()
+            return inner(state)
+
+        tr.run_chunk = run_chunk
+        tr._counted = True
+        return tr
+
+
+def _cfg(**kw):
+    base = dict(n_whales=2, n_iterations=2, episodes=3, max_steps=H, warmup_steps=8,
+                chunk_steps=5, n_seeds=1, val_episodes=2, val_max_steps=H,
+                actor_hidden=(8,), critic_hidden=(8, 8), buffer_size=512,
+                checkpoint_every_s=0.0, progress=False)
+    base.update(kw)
+    return C.resolve("smoke", base)
+
+
+def _run(cfg, run_dir, stop_after=None, resume=False):
+    eng = CountingEngine(cfg, stop_after)
+    exp = experiment.Experiment(cfg, run_dir=run_dir, engine=eng)
+    eng.exp = exp
+    exp.prepare(resume=resume)
+    try:
+        return exp.run(), eng.chunks
+    except experiment.Interrupted:
+        return None, eng.chunks
+
+
+def _comparable(result):
+    return {k: result[k] for k in ("search", "records", "final")}
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("full")
+    result, chunks = _run(_cfg(), d)
+    return d, result, chunks
+
+
+def test_known_answers(full_run):
+    d, result, _ = full_run
+    recs = result["records"]
+    assert len(recs) == 2 * 2 and result["search"]["n_evaluations"] == 4
+    for r in recs:
+        assert r["episodes"] == 3 and r["episode_steps"] == [H] * 3
+        assert r["fitness"] == pytest.approx(3 * H)  # reward 1 per step
+    for which in ("optimised", "reference"):
+        v = result["final"][which]["runs"][0]["validation"]
+        assert v["episode_reward"] == [H, H] and v["episode_steps"] == [H, H]
+        assert v["mean_reward_per_step"] == [1.0, 1.0]
+    assert result["final"]["reference"]["hparams"]["batch_size"] == 64
+    best = result["search"]["best_values"]
+    assert result["final"]["optimised"]["hparams"]["batch_size"] == best["batch_size"]
+    sp.preset("wide").bounds_check(best)
+    for name in ("report.md", "table5.md", "table6.csv", "whales.json", "fig7_validation.png",
+                 "config.toml", "result.json", "final/actors.msgpack"):
+        assert (d / name).stat().st_size > 0, name
+    assert not list(d.glob("evals/*/state.msgpack"))  # finished trainings drop their state
+
+
+def test_stop_and_resume_recomputes_nothing_and_is_bitwise_equal(full_run, tmp_path):
+    _, ref, ref_chunks = full_run
+    cfg = _cfg()
+    # stop (as SIGINT does) in the middle of iteration 1's training
+    res, first = _run(cfg, tmp_path, stop_after=7)
+    assert res is None and 0 < first < ref_chunks
+    assert list(tmp_path.glob("evals/*/state.msgpack")), "no mid-training checkpoint"
+    assert len(list(tmp_path.glob("records/iter_*.json"))) == 1
+    res, second = _run(cfg, tmp_path, resume=True)
+    assert first + second == ref_chunks  # finished work reused, the rest done once
+    assert json.dumps(_comparable(res)) == json.dumps(_comparable(ref))
+    actors = (tmp_path / "final" / "actors.msgpack").read_bytes()
+    assert actors == (full_run[0] / "final" / "actors.msgpack").read_bytes()
+
+
+def test_resume_of_finished_run_trains_nothing(full_run):
+    d, ref, _ = full_run
+    res, chunks = _run(_cfg(), d, resume=True)
+    assert chunks == 0
+    assert json.dumps(_comparable(res)) == json.dumps(_comparable(ref))
+
+
+def test_fitness_is_cached_by_key_and_values(tmp_path):
+    import jax
+
+    cfg = _cfg()
+    eng = CountingEngine(cfg)
+    exp = experiment.Experiment(cfg, run_dir=tmp_path, engine=eng)
+    vals = {"actor_lr": np.array([1e-3, 1e-4]), "critic_lr": np.array([1e-3, 1e-3]),
+            "gamma": np.array([0.9, 0.99]), "tau": np.array([1e-2, 1e-3]),
+            "batch_size": np.array([16, 32], np.int32)}
+    f1 = exp.fitness(jax.random.key(1), vals)
+    n1 = eng.chunks
+    f2 = exp.fitness(jax.random.key(1), vals)
+    assert eng.chunks == n1 > 0 and np.array_equal(f1, f2)
+    exp.fitness(jax.random.key(2), vals)  # another key is another training
+    assert eng.chunks > n1
+
+
+@pytest.mark.filterwarnings("ignore::woa_jax.BoundWarning")
+def test_ready_made_fitness_with_optimize(tmp_path):
+    from woa_jax import optimize
+
+    cfg = _cfg()
+    fit = experiment.make_ddpg_fitness(cfg, tmp_path, engine=CountingEngine(cfg))
+    res = optimize(fit, sp.preset("wide"), n_whales=2, n_iterations=1, seed=3,
+                   backend="host", fitness_with_key=True)
+    assert res.n_evaluations == 2 and res.best_fitness == pytest.approx(3 * H)
+
+
+def test_run_dir_checks(full_run, tmp_path):
+    d = full_run[0]
+    with pytest.raises(C.ConfigError, match="'run_dir'.*not empty.*--resume"):
+        experiment.prepare_run_dir(d, _cfg(), resume=False)
+    with pytest.raises(C.ConfigError, match=r"differs.*in seed \(seed: stored 0, now 5\)"):
+        experiment.prepare_run_dir(d, _cfg(seed=5), resume=True)
+    with pytest.raises(C.ConfigError, match="'resume'.*holds no config.toml"):
+        experiment.prepare_run_dir(tmp_path / "empty", _cfg(), resume=True)
+    if os.geteuid() != 0:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        try:
+            with pytest.raises(C.ConfigError, match="'run_dir': cannot write"):
+                experiment.prepare_run_dir(ro / "run", _cfg(), resume=False)
+        finally:
+            ro.chmod(0o700)
