@@ -85,8 +85,12 @@ def test_batched_env_in_jitted_scan_two_instances():
         rollout(keys)
         assert traces["n"] == 1 and benv.calls["reset"] == 2
         assert benv.pool.stats.spare_hits > 0
+        procs = [p for s in benv.pool.slots for p in (s.proc, s.spare) if p is not None]
+        assert len(procs) == 2 * n
     finally:
         benv.close()
+    # close ended every process of the pool and removed its scratch dir
+    assert all(p.returncode() is not None and not p.scratch.exists() for p in procs)
 
 
 def _run_pool(kill_at: int | None, steps: int = 300) -> tuple[np.ndarray, TorcsPool]:

@@ -1,0 +1,43 @@
+"""Real TORCS: the pipeline's smoke preset with --backend torcs (about a minute)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from torcs_bridge import paths
+
+pytestmark = [
+    pytest.mark.torcs,
+    pytest.mark.skipif(
+        not paths.TORCS_BIN.exists(), reason=f"TORCS not installed ({paths.TORCS_BIN} missing)"
+    ),
+    pytest.mark.timeout(600),
+]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _robot_installed():
+    if not paths.installed():
+        pytest.fail("TORCS is installed but the robot is not: run python -m torcs_bridge.install")
+
+
+def test_smoke_preset_on_real_torcs(tmp_path):
+    run_dir = tmp_path / "run"
+    res = subprocess.run(
+        [sys.executable, "-m", "woa_jax.run", "--preset", "smoke", "--backend", "torcs",
+         "--no-progress", "--no-calibrate", "--run-dir", str(run_dir)],
+        capture_output=True, text=True, timeout=540,
+    )
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-3000:]
+    assert "backend torcs" in res.stdout
+    assert (run_dir / "report.md").exists()
+    final = json.loads((run_dir / "final.json").read_text())
+    for hp_set in final.values():
+        for r in hp_set["runs"]:
+            steps = r["train"]["episode_steps"]
+            assert len(steps) == r["train"]["episodes"] and all(s > 0 for s in steps)
+            assert r["train"]["status"] == "ok"
