@@ -111,8 +111,9 @@ def test_actions_are_clipped_by_the_env():
     params = env.default_params("aalborg")
     obs, st = env.reset(jax.random.key(0), params)
     k = jax.random.key(1)
-    a = env.step(k, st, jnp.array([5.0, 2.0, -1.0]), params)
-    b = env.step(k, st, jnp.array([1.0, 1.0, 0.0]), params)
+    step = jax.jit(env.step)
+    a = step(k, st, jnp.array([5.0, 2.0, -1.0]), params)
+    b = step(k, st, jnp.array([1.0, 1.0, 0.0]), params)
     np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))
 
 
