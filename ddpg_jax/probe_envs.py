@@ -3,7 +3,8 @@
 ``CountdownEnv``: reward 1 every step, episode of ``horizon`` steps; the observation holds
 the step index t/horizon in dim 0. With ``terminal=True`` the last step terminates, so
 Q(t) = (1 - gamma^(H - t)) / (1 - gamma); with ``terminal=False`` it is truncated and
-bootstraps, so Q(t) = 1 / (1 - gamma) for every t.
+bootstraps, so Q(t) = 1 / (1 - gamma) for every t. With ``terminal=None`` each episode
+draws its mode at reset and shows it in dim 1 (1 = terminated), so one critic must learn both.
 
 ``BanditEnv``: one-step episodes (always terminated): obs ~ U[-1, 1]^D, reward
 1 - (steer - obs_0)^2 - (accel - c)^2 - brake^2, so Q*(s, a) = r(s, a) and the optimal
@@ -16,6 +17,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 
@@ -41,47 +43,57 @@ def _info(terminal_obs: jax.Array, distance: jax.Array) -> dict[str, jax.Array]:
 class CountdownEnv:
     """Reward 1 per step, ``horizon`` steps, then terminated or truncated (see module doc)."""
 
-    def __init__(self, horizon: int = 10, terminal: bool = True, obs_dim: int = 29,
+    def __init__(self, horizon: int = 10, terminal: bool | None = True, obs_dim: int = 29,
                  action_dim: int = 3):
-        self.horizon, self.terminal = int(horizon), bool(terminal)
+        self.horizon, self.terminal = int(horizon), terminal
         self.obs_dim, self.action_dim = int(obs_dim), int(action_dim)
 
     def default_params(self, **kwargs: Any) -> ProbeParams:
         """Params with max_steps = horizon."""
         return ProbeParams(max_steps=kwargs.get("max_steps", self.horizon))
 
-    def _obs(self, t: jax.Array) -> jax.Array:
-        return jnp.zeros(self.obs_dim, jnp.float32).at[0].set(t / self.horizon)
+    def _obs(self, t: jax.Array, mode: jax.Array | float = 1.0) -> jax.Array:
+        z = jnp.zeros(self.obs_dim, jnp.float32).at[0].set(t / self.horizon)
+        return z.at[1].set(mode) if self.terminal is None else z
+
+    def _mode(self, key: jax.Array) -> jax.Array:
+        if self.terminal is None:
+            return (jax.random.uniform(key) < 0.5).astype(jnp.float32)
+        return jnp.float32(self.terminal)
 
     def reset(self, key: jax.Array, params: ProbeParams) -> tuple[jax.Array, ProbeState]:
         """Start at t = 0."""
-        t = jnp.int32(0)
-        return self._obs(t), ProbeState(t, self._obs(t))
+        t, mode = jnp.int32(0), self._mode(key)
+        obs = self._obs(t, mode)
+        return obs, ProbeState(t, obs)
 
     def step(self, key: jax.Array, state: ProbeState, action: jax.Array, params: ProbeParams):
         """Advance t; done at the horizon (auto-reset)."""
+        mode = state.obs[1] if self.terminal is None else jnp.float32(self.terminal)
         t = state.t + 1
         done = t >= self.horizon
-        term = done & self.terminal
-        trunc = done & (not self.terminal)
-        next_obs = self._obs(t)
-        t_new = jnp.where(done, 0, t)
-        obs = self._obs(t_new)
-        return (obs, ProbeState(t_new, obs), jnp.float32(1.0), term, trunc,
-                _info(next_obs, jnp.float32(1.0)))
+        term = done & (mode > 0.5)
+        trunc = done & (mode <= 0.5)
+        # s' of the last step is the t = 0 observation: the time limit is not observable, so
+        # a truncated episode is a cut of an endless one and Q = 1 / (1 - gamma) everywhere.
+        next_obs = self._obs(t % self.horizon, mode)
+        obs_r, st_r = self.reset(key, params)
+        st = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), st_r,
+                                    ProbeState(t, next_obs))
+        return (st.obs, st, jnp.float32(1.0), term, trunc, _info(next_obs, jnp.float32(1.0)))
 
-    def q_star(self, t: jax.Array, gamma: float) -> jax.Array:
-        """The true Q at step index t (any action)."""
-        t = jnp.asarray(t, jnp.float32)
-        if self.terminal:
+    def q_star(self, t: Any, gamma: float, terminal: bool = True) -> np.ndarray:
+        """The true Q at step index t (any action) in the terminated or truncated mode."""
+        t = np.asarray(t, np.float64)
+        if terminal:
             return (1.0 - gamma ** (self.horizon - t)) / (1.0 - gamma)
-        return jnp.full_like(t, 1.0 / (1.0 - gamma))
+        return np.full_like(t, 1.0 / (1.0 - gamma))
 
     def __hash__(self) -> int:
-        return hash((CountdownEnv, self.horizon, self.terminal, self.obs_dim, self.action_dim))
+        return hash((type(self), self.horizon, self.terminal, self.obs_dim, self.action_dim))
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, CountdownEnv) and hash(self) == hash(other)
+        return type(other) is type(self) and hash(self) == hash(other)
 
 
 class BanditEnv:
@@ -130,12 +142,13 @@ class RandomLengthEnv(CountdownEnv):
 
     def step(self, key: jax.Array, state: ProbeState, action: jax.Array, params: ProbeParams):
         """Countdown step plus a random termination."""
-        obs, st, r, term, trunc, info = super().step(key, state, action, params)
-        stop = jax.random.uniform(key) < self.p_end
+        k_step, k_stop = jax.random.split(key)
+        obs, st, r, term, trunc, info = super().step(k_step, state, action, params)
+        stop = jax.random.uniform(k_stop) < self.p_end
         term = term | stop
         st = jax.tree_util.tree_map(lambda a, b: jnp.where(stop, a, b),
                                     ProbeState(jnp.int32(0), self._obs(jnp.int32(0))), st)
         return st.obs, st, r, term, trunc, info
 
     def __hash__(self) -> int:
-        return hash((RandomLengthEnv, self.horizon, self.p_end, self.obs_dim))
+        return hash((type(self), self.horizon, self.p_end, self.obs_dim))

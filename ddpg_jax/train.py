@@ -140,9 +140,9 @@ class Trainer:
         if int(benv.action_dim) != config.action_dim:
             raise ValueError(f"env action_dim={benv.action_dim} but DDPGConfig.actor_heads has "
                              f"{config.action_dim} entries; they must match")
-        cap = getattr(env_params, "max_steps", None)
-        if (config.max_episode_steps is not None and isinstance(cap, int | np.integer)
-                and int(cap) != config.max_episode_steps):
+        cap = _concrete_int(getattr(env_params, "max_steps", None))
+        if (config.max_episode_steps is not None and cap is not None
+                and cap != config.max_episode_steps):
             raise ValueError(f"DDPGConfig.max_episode_steps={config.max_episode_steps} but "
                              f"env_params.max_steps={cap}; they must be equal")
         self.trace_count = {"init": 0, "step": 0}
@@ -259,6 +259,15 @@ class Trainer:
     def __call__(self, hp: HParams, key: jax.Array) -> dict[str, np.ndarray]:
         """Train the population to the end and return ``results``."""
         return self.results(self.run(hp, key))
+
+
+def _concrete_int(x: Any) -> int | None:
+    """x as a Python int if it is a concrete integer scalar, else None."""
+    try:
+        a = np.asarray(x)
+    except Exception:
+        return None
+    return int(a) if a.shape == () and np.issubdtype(a.dtype, np.integer) else None
 
 
 def _all_done(st: TrainState) -> jax.Array:
