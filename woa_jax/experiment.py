@@ -690,7 +690,7 @@ def make_ddpg_fitness(cfg: ExperimentConfig, run_dir: str | os.PathLike,
     checkpointed under run_dir/evals.
     """
     exp = Experiment(cfg, run_dir=run_dir, engine=engine,
-                     progress=RunProgress(1, enabled=False))
+                     progress=RunProgress(1, quiet=True))
     Path(run_dir).mkdir(parents=True, exist_ok=True)
     return exp.fitness
 

@@ -27,16 +27,17 @@ class RunProgress:
 
     Args:
       total: the run's number of trainings (search and final), the ETA's denominator.
-      enabled: draw anything at all.
+      enabled: use the live display on a terminal (otherwise: plain log lines).
+      quiet: print nothing at all.
       console: a rich Console (default: stderr).
       log_every_s: seconds between plain log lines when not on a terminal.
     """
 
     def __init__(self, total: int, enabled: bool = True, console: Console | None = None,
-                 log_every_s: float = 15.0):
+                 log_every_s: float = 15.0, quiet: bool = False):
         self.console = console or Console(stderr=True)
-        self.enabled = enabled
-        self.live = enabled and self.console.is_terminal
+        self.enabled = not quiet
+        self.live = enabled and not quiet and self.console.is_terminal
         self.total = max(int(total), 1)
         self.done = 0.0  # finished trainings
         self.current = 0.0  # share of the trainings in flight

@@ -187,8 +187,9 @@ def _minutes(s: float) -> str:
     return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min"
 
 
-def print_budget(cfg: ExperimentConfig, run_dir: Path, out: Any = sys.stdout) -> None:
+def print_budget(cfg: ExperimentConfig, run_dir: Path, out: Any = None) -> None:
     """The run's work in trainings, env steps and updates (upper bounds)."""
+    out = out or sys.stdout
     b = cfgmod.budget(cfg)
     per = (f"{cfg.total_steps} steps" if cfg.total_steps
            else f"{cfg.episodes} episodes of <= {cfg.max_steps} steps")

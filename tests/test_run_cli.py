@@ -1,0 +1,116 @@
+"""`python -m woa_jax.run` input handling: help, bad input before any training, resume checks."""
+
+from __future__ import annotations
+
+import pytest
+
+from woa_jax import config as C
+from woa_jax import run
+
+
+def _main(argv, capsys):
+    rc = run.main(argv)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_help_explains_presets_and_every_option(capsys):
+    with pytest.raises(SystemExit) as e:
+        run.main(["--help"])
+    assert e.value.code == 0
+    text = capsys.readouterr().out
+    for word in ("smoke", "quick", "paper", "--resume", "--config", "Section 5.2", "report.md",
+                 "Table 3", "bitwise"):
+        assert word in text, word
+    for f in C.FIELD_NAMES:
+        if f not in ("ddpg", "progress"):
+            assert run._flag(f) in text, f
+    assert "--no-progress" in text and "--ddpg" in text
+
+
+def test_unknown_preset_is_refused_with_choices(capsys):
+    with pytest.raises(SystemExit) as e:
+        run.main(["--preset", "huge"])
+    assert e.value.code == 2
+    assert "invalid choice: 'huge'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--train-track", "monza"], ["option 'train_track'", "allowed: aalborg, alpine-1"]),
+    (["--preset", "smoke", "--warmup-steps", "100000"], ["option 'warmup_steps'", "allowed"]),
+    (["--whales", "1"], ["option 'n_whales'", ">= 2"]),
+    (["--actor-hidden", "a,b"], ["option 'actor_hidden'", "comma-separated integers"]),
+    (["--ddpg", "no_such_field=1"], ["option 'ddpg'"]),
+    (["--ddpg", "ou_dt"], ["option 'ddpg'", "KEY=VALUE"]),
+])
+def test_bad_input_fails_before_training(argv, words, tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    rc, _, err = _main([*argv, "--run-dir", str(run_dir)], capsys)
+    assert rc == 2
+    for w in words:
+        assert w in err, (w, err)
+    assert not run_dir.exists()  # nothing was started
+
+
+def test_unwritable_run_dir(tmp_path, capsys):
+    import os
+
+    if os.geteuid() == 0:
+        pytest.skip("root can write anywhere")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        rc, _, err = _main(["--preset", "smoke", "--run-dir", str(ro / "x")], capsys)
+    finally:
+        ro.chmod(0o700)
+    assert rc == 2 and "option 'run_dir': cannot write" in err
+
+
+def test_run_dir_that_is_a_file(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    rc, _, err = _main(["--preset", "smoke", "--run-dir", str(f / "sub")], capsys)
+    assert rc == 2 and "option 'run_dir'" in err
+
+
+def test_dry_run_prints_budget_and_config(tmp_path, capsys):
+    cfgfile = tmp_path / "c.toml"
+    cfgfile.write_text('n_whales = 3\nseed = 11\n')
+    rc, out, _ = _main(["--preset", "smoke", "--config", str(cfgfile), "--episodes", "4",
+                        "--dry-run", "--run-dir", str(tmp_path / "r")], capsys)
+    assert rc == 0
+    assert "trainings: 3 in the search (3 whales x 1 iterations) + 2 final" in out
+    assert "env steps <=" in out and "agent updates <=" in out
+    assert "seed = 11" in out and "episodes = 4" in out and "n_whales = 3" in out
+    assert not (tmp_path / "r").exists()
+
+
+def _stored_run(tmp_path, **kw):
+    cfg = C.resolve("smoke", kw)
+    d = tmp_path / "run"
+    d.mkdir()
+    (d / "config.toml").write_text(C.toml_text(cfg))
+    return d
+
+
+def test_resume_refuses_a_differing_config_naming_the_key(tmp_path, capsys):
+    d = _stored_run(tmp_path, seed=3)
+    rc, _, err = _main(["--resume", str(d), "--seed", "4"], capsys)
+    assert rc == 2 and "differs" in err and "seed: stored 3, requested 4" in err
+    rc, _, err = _main(["--resume", str(d), "--preset", "quick"], capsys)
+    assert rc == 2 and "n_whales" in err and "preset" in err
+
+
+def test_resume_takes_the_stored_config(tmp_path, capsys):
+    d = _stored_run(tmp_path, seed=3, n_whales=3)
+    args = run.build_parser().parse_args(["--resume", str(d), "--seed", "3",
+                                          "--checkpoint-every-s", "5"])
+    cfg, resume = run.config_from_args(args)
+    assert resume and cfg.seed == 3 and cfg.n_whales == 3 and cfg.run_dir == str(d)
+    assert cfg.checkpoint_every_s == 5.0  # does not change results: allowed
+
+
+def test_resume_needs_a_run_dir(tmp_path, capsys):
+    rc, _, err = _main(["--resume", str(tmp_path)], capsys)
+    assert rc == 2 and "option 'resume'" in err and "config.toml" in err

@@ -1,0 +1,138 @@
+"""The smoke preset end to end in a subprocess (`python -m woa_jax.run --preset smoke`),
+with every artefact checked: files present, tables filled, PNGs non-empty, JSON loads."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from woa_jax import config as C
+
+# a compile cache shared by this session's subprocesses (results do not depend on it)
+CACHE = os.environ.get("WOA_JAX_COMPILE_CACHE") or str(
+    Path(tempfile.gettempdir()) / "woa_jax_test_xla_cache")
+
+
+def run_cli(args: list[str], timeout: float = 600) -> subprocess.CompletedProcess:
+    """Run the CLI in a fresh Python process."""
+    env = {**os.environ, "WOA_JAX_COMPILE_CACHE": CACHE}
+    return subprocess.run([sys.executable, "-m", "woa_jax.run", *args], env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    d = tmp_path_factory.mktemp("smoke") / "run"
+    t0 = time.monotonic()
+    p = run_cli(["--preset", "smoke", "--run-dir", str(d), "--no-progress"])
+    wall = time.monotonic() - t0
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-4000:]
+    print(f"smoke preset wall time: {wall:.1f} s (load {os.getloadavg()[0]:.1f})")
+    return d, p, wall
+
+
+ARTEFACTS = ["report.md", "config.toml", "result.json", "search.json", "final.json",
+             "table5.md", "table5.csv", "table6.md", "table6.csv", "whales.json", "whales.csv",
+             "fig4_train_reward.png", "fig5_train_steps.png", "fig7_validation.png",
+             "convergence.png", "whale_positions.png"]
+
+
+def test_all_artefacts_present(smoke):
+    d, _, _ = smoke
+    for name in ARTEFACTS:
+        assert (d / name).is_file() and (d / name).stat().st_size > 0, name
+
+
+def test_budget_calibration_and_summary_printed(smoke):
+    _, p, _ = smoke
+    assert "trainings: 2 in the search (2 whales x 1 iterations) + 2 final" in p.stdout
+    assert "env steps <=" in p.stdout and "agent updates <=" in p.stdout
+    assert "calibration" in p.stdout and "estimated time <=" in p.stdout
+    assert "best whale: fitness" in p.stdout and "report:" in p.stdout
+    assert "trainings | best" in p.stderr  # progress log lines (not a terminal)
+
+
+def test_json_loads_and_is_consistent(smoke):
+    d, _, _ = smoke
+    result = json.loads((d / "result.json").read_text())
+    whales = json.loads((d / "whales.json").read_text())
+    assert len(whales) == 2 and whales == result["records"]
+    for w in whales:
+        assert set(w["hparams"]) == {"actor_lr", "critic_lr", "gamma", "tau", "batch_size"}
+        assert w["status"] in ("ok", "diverged")
+        assert len(w["episode_reward"]) == w["episodes"] == len(w["episode_steps"])
+        assert sum(w["episode_steps"]) == w["env_steps"]
+        if w["status"] == "ok":
+            assert w["fitness"] == pytest.approx(sum(w["episode_reward"]), rel=1e-4, abs=1e-2)
+    for which in ("optimised", "reference"):
+        runs = result["final"][which]["runs"]
+        assert len(runs) == 1 and len(runs[0]["validation"]["episode_reward"]) == 2
+    assert result["final"]["reference"]["hparams"]["batch_size"] == 64
+    assert result["search"]["best_values"] == result["final"]["optimised"]["hparams"] or all(
+        math.isclose(result["search"]["best_values"][k], v, rel_tol=1e-6)
+        for k, v in result["final"]["optimised"]["hparams"].items())
+    for k in ("python", "jax", "cpu count", "git commit"):
+        assert result["machine"][k]
+    assert result["seeds"]["master seed"] == "0"
+
+
+def test_tables_filled(smoke):
+    d, _, _ = smoke
+    t5 = list(csv.reader((d / "table5.csv").open()))
+    assert len(t5) == 6 and t5[0][:3] == ["hyperparameter", "Reference value", "Optimized value"]
+    for row in t5[1:]:
+        assert row[1] and row[2] and float(row[1]) > 0 or row[0] == "γ"
+    t6 = list(csv.DictReader((d / "table6.csv").open()))
+    assert [r["Hyperparameter set"] for r in t6] == ["reference", "optimised"]
+    for r in t6:
+        for k, v in r.items():
+            if k != "Hyperparameter set":
+                assert math.isfinite(float(v)), (k, v)
+    assert (d / "table6.md").read_text().count("\n") == 4
+
+
+def test_pngs_non_empty(smoke):
+    d, _, _ = smoke
+    for name in ARTEFACTS:
+        if name.endswith(".png"):
+            data = (d / name).read_bytes()
+            assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5_000, name
+
+
+def test_report_ties_it_together(smoke):
+    d, _, _ = smoke
+    text = (d / "report.md").read_text()
+    for s in ("Table 5", "Table 6", "## Seeds", "## Versions and machine", "Wall time",
+              "--preset smoke"):
+        assert s in text, s
+    for name in ARTEFACTS:
+        if name.endswith(".png"):
+            assert f"]({name})" in text
+
+
+def test_resolved_config_written(smoke):
+    d, _, _ = smoke
+    stored = tomllib.loads((d / "config.toml").read_text())
+    assert C.resolve(None, stored) == C.resolve("smoke", {"progress": False})
+    assert C.diff(stored, C.resolve("smoke").to_dict()) == []
+
+
+def test_smoke_reruns_as_a_resume_without_training(smoke):
+    d, _, _ = smoke
+    before = (d / "result.json").read_text()
+    p = run_cli(["--resume", str(d), "--no-progress", "--no-calibrate"])
+    assert p.returncode == 0, p.stderr[-3000:]
+    after = json.loads((d / "result.json").read_text())
+    old = json.loads(before)
+    for k in ("search", "records", "final"):
+        assert after[k] == old[k]
