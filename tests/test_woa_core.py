@@ -40,8 +40,8 @@ def test_a_schedule_linear_from_2_towards_0():
 def test_coefficient_ranges(per_dimension):
     keys = jax.random.split(jax.random.PRNGKey(0), 20000)
     a, a2 = 1.5, -1.7
-    draw = jax.jit(jax.vmap(lambda k: woa.draw_coefficients(k, a, a2, 3, per_dimension)))
-    big_a, big_c, l, p = (np.asarray(v) for v in draw(keys))
+    draw = jax.jit(jax.vmap(lambda k: woa.draw_coefficients(k, a, a2, 3, 5, per_dimension)))
+    big_a, big_c, l, p, idx = (np.asarray(v) for v in draw(keys))
     assert big_a.shape == ((20000, 3) if per_dimension else (20000,))
     assert big_a.min() >= -a and big_a.max() <= a
     assert big_a.min() < -0.99 * a and big_a.max() > 0.99 * a
@@ -51,6 +51,12 @@ def test_coefficient_ranges(per_dimension):
     assert l.min() < a2 + 0.01 and l.max() > 0.99
     assert abs(l.mean() - (a2 + 1) / 2) < 0.02
     assert 0 <= p.min() and p.max() < 1 and abs((p < 0.5).mean() - 0.5) < 0.02
+    assert idx.shape == (20000, 3)
+    np.testing.assert_allclose(np.bincount(idx.ravel(), minlength=5) / idx.size, 0.2, atol=0.01)
+    if per_dimension:
+        assert (idx == idx[:, :1]).all()  # one random whale per whale
+    else:
+        assert (idx != idx[:, :1]).any(axis=1).mean() > 0.9  # one per dimension
 
 
 def test_clipping_to_bounds():
@@ -135,18 +141,18 @@ def test_reference_draws_random_whale_per_dimension():
 
     @jax.jit
     def probe(k):
-        coef = woa.draw_coefficients(jax.random.split(k)[0], 2.0, -1.0, 64, False)
+        coef = woa.draw_coefficients(k, 2.0, -1.0, 64, 8, False)
         return coef, woa.move_whale(k, jnp.zeros(64), pop, pop[0], 2.0, -1.0, params)
 
     found = 0
     for k in jax.random.split(jax.random.PRNGKey(1), 40):
-        (big_a, big_c, _, p), (new, branch) = probe(k)
+        (big_a, big_c, _, p, idx), (new, branch) = probe(k)
         big_a, big_c = float(big_a), float(big_c)
         if not (p < 0.5 and abs(big_a) >= 1 and abs(1 - big_a * big_c) > 0.1):
             continue
         assert (np.asarray(branch) == woa.EXPLORE).all()
         whale = np.round(np.asarray(new) / (1.0 - big_a * big_c) * 8.0 - 1.0).astype(int)
-        assert set(whale) <= set(range(8))
+        np.testing.assert_array_equal(whale, np.asarray(idx))
         assert len(set(whale)) > 3
         found += 1
     assert found >= 3

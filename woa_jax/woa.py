@@ -167,17 +167,29 @@ def init(key: jax.Array, params: WOAParams, initial: jax.Array | None = None) ->
     )
 
 
-def draw_coefficients(key, a, a2, n_dims: int, per_dimension: bool):
-    """Draw A, C ([D] or scalar), l and p for one whale (Eq. 3-4, 6; reference l)."""
-    k_r1, k_r2, k_l, k_p = jax.random.split(key, 4)
-    shape = (n_dims,) if per_dimension else ()
-    r1 = jax.random.uniform(k_r1, shape)
-    r2 = jax.random.uniform(k_r2, shape)
+def draw_coefficients(key, a, a2, n_dims: int, n_whales: int, per_dimension: bool):
+    """Draw one whale's A, C (Eq. 3-4), l, p (Eq. 6) and random-whale indices.
+
+    All from a single `uniform` draw (one threefry call per whale). Reference variant:
+    scalar A, C, l, p and one random whale index per dimension (i32[D]); per_dimension:
+    A, C of shape [D], scalar l, p and one random whale index (broadcast to i32[D]).
+
+    Returns:
+        (A, C, l, p, rand_index)
+    """
+    k = n_dims if per_dimension else 1
+    n_idx = 1 if per_dimension else n_dims
+    u = jax.random.uniform(key, (2 * k + 2 + n_idx,))
+    r1, r2 = u[:k], u[k : 2 * k]
+    if not per_dimension:
+        r1, r2 = r1[0], r2[0]
     big_a = 2.0 * a * r1 - a
     big_c = 2.0 * r2
-    l = (a2 - 1.0) * jax.random.uniform(k_l) + 1.0
-    p = jax.random.uniform(k_p)
-    return big_a, big_c, l, p
+    l = (a2 - 1.0) * u[2 * k] + 1.0
+    p = u[2 * k + 1]
+    # floor(N * rand) as in the reference (its + 1 is MATLAB's 1-based indexing)
+    idx = jnp.minimum(jnp.floor(u[2 * k + 2 :] * n_whales), n_whales - 1).astype(jnp.int32)
+    return big_a, big_c, l, p, jnp.broadcast_to(idx, (n_dims,))
 
 
 def move_whale(
@@ -201,13 +213,8 @@ def move_whale(
     """
     n, d = population.shape
     per_dim = params.variant == "per_dimension"
-    k_coef, k_rand = jax.random.split(key)
-    big_a, big_c, l, p = draw_coefficients(k_coef, a, a2, d, per_dim)
-    if per_dim:
-        x_rand = population[jax.random.randint(k_rand, (), 0, n)]
-    else:
-        idx = jax.random.randint(k_rand, (d,), 0, n)
-        x_rand = population[idx, jnp.arange(d)]
+    big_a, big_c, l, p, idx = draw_coefficients(key, a, a2, d, n, per_dim)
+    x_rand = population[idx, jnp.arange(d)]
     explore = x_rand - big_a * jnp.abs(big_c * x_rand - x)
     encircle = leader - big_a * jnp.abs(big_c * leader - x)
     spiral = jnp.abs(leader - x) * jnp.exp(params.b * l) * jnp.cos(2.0 * jnp.pi * l) + leader
