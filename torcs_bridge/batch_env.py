@@ -26,7 +26,7 @@ from jax.experimental import io_callback
 from sim_track import obs as sobs
 from torcs_bridge import paths
 from torcs_bridge.launcher import RaceConfig
-from torcs_bridge.pool import EpisodeRules, TorcsPool, raw_obs
+from torcs_bridge.pool import SCALARS, EpisodeRules, TorcsPool, raw_obs
 
 
 @struct.dataclass
@@ -50,10 +50,6 @@ class TorcsState:
     t: jax.Array  # i32[N] steps in the episode
     no_progress: jax.Array  # i32[N] consecutive steps without progress
     distance: jax.Array  # f32[N] metres raced this episode
-
-
-STEP_INFO = ("terminal_obs", "distance", "distance_raced", "off_track", "backwards",
-             "no_progress", "fault", "invalid")
 
 
 class TorcsBatchEnv:
@@ -98,14 +94,13 @@ class TorcsBatchEnv:
         self.calls["reset"] += 1
         return raw_obs(self.pool.reset(track, rules))
 
-    def _host_step(self, track: str, rules: EpisodeRules, actions: np.ndarray) -> tuple:
+    def _host_step(self, track: str, rules: EpisodeRules, actions: np.ndarray) -> np.ndarray:
         self.calls["step"] += 1
         if self.pool.track != track or self.pool.rules != rules:
             raise RuntimeError(f"TorcsBatchEnv.step with params for {track!r} after a reset "
                                f"for {self.pool.track!r}: call reset with the same params")
-        out = self.pool.step(actions)
-        return (out["obs"], out["reward"], out["terminated"], out["truncated"], out["t"],
-                out["no_progress_count"]) + tuple(out[k] for k in STEP_INFO)
+        # one f32 array [N, 2*29 + len(SCALARS)]: a single host-to-device transfer
+        return self.pool.step_packed(actions)
 
     # ---- the env API -----------------------------------------------------------------------
     def reset(self, keys: jax.Array, params: TorcsParams) -> tuple[jax.Array, TorcsState]:
@@ -126,23 +121,24 @@ class TorcsBatchEnv:
         """Step the N cars with auto-reset; see ddpg_jax.env_api and the module docstring."""
         self._check_n(keys, "step")
         n, d = self.n, self.obs_dim
-        f32 = lambda *s: jax.ShapeDtypeStruct(s, jnp.float32)  # noqa: E731
-        i32 = lambda *s: jax.ShapeDtypeStruct(s, jnp.int32)  # noqa: E731
-        b = lambda *s: jax.ShapeDtypeStruct(s, jnp.bool_)  # noqa: E731
-        shapes = (f32(n, d), f32(n), b(n), b(n), i32(n), i32(n),
-                  f32(n, d), f32(n), f32(n), b(n), b(n), b(n), b(n), b(n))
-        res = io_callback(
+        packed = io_callback(
             functools.partial(self._host_step, params.track, params.rules()),
-            shapes,
+            jax.ShapeDtypeStruct((n, 2 * d + len(SCALARS)), jnp.float32),
             jnp.asarray(actions, jnp.float32),
             ordered=True,
         )
-        obs, reward, terminated, truncated, t, no_prog = res[:6]
-        info = dict(zip(STEP_INFO, res[6:], strict=True))
+        col = {k: packed[:, 2 * d + j] for j, k in enumerate(SCALARS)}
+        as_bool = lambda k: col[k] > 0.5  # noqa: E731
+        obs, terminated, truncated = packed[:, :d], as_bool("terminated"), as_bool("truncated")
+        info = {"terminal_obs": packed[:, d:2 * d], "distance": col["distance"],
+                "distance_raced": col["distance_raced"]}
+        info.update({k: as_bool(k) for k in ("off_track", "backwards", "no_progress", "fault",
+                                             "invalid")})
         done = terminated | truncated
-        new_state = TorcsState(t=t, no_progress=no_prog,
+        new_state = TorcsState(t=col["t"].astype(jnp.int32),
+                               no_progress=col["no_progress_count"].astype(jnp.int32),
                                distance=jnp.where(done, 0.0, info["distance_raced"]))
-        return obs, new_state, reward, terminated, truncated, info
+        return obs, new_state, col["reward"], terminated, truncated, info
 
     def close(self) -> None:
         """End all TORCS processes of this env."""

@@ -299,6 +299,11 @@ class Reaper:
         self.grace_s = grace_s
         self._pending: list[TorcsProcess] = []
 
+    @property
+    def pending(self) -> int:
+        """Instances not collected yet."""
+        return len(self._pending)
+
     def add(self, p: TorcsProcess) -> None:
         """Hand over an instance that will exit by itself soon."""
         p.ended_at = time.monotonic()

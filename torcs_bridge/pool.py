@@ -20,6 +20,8 @@ identification, not a TORCS start-up.
 from __future__ import annotations
 
 import atexit
+import math
+import types
 import weakref
 from dataclasses import dataclass, field, replace
 
@@ -32,6 +34,14 @@ from torcs_bridge.launcher import RaceConfig, Reaper, TorcsError, TorcsProcess
 
 DIST = protocol.CORE_DIST
 TIMEOUTS = protocol.CORE_TIMEOUTS
+# per-car values of a step, packed after obs and terminal_obs (see TorcsPool.step_packed)
+SCALARS = ("reward", "terminated", "truncated", "t", "no_progress_count", "distance",
+           "distance_raced", "off_track", "backwards", "no_progress", "fault", "invalid")
+BOOL_SCALARS = frozenset({"terminated", "truncated", "off_track", "backwards", "no_progress",
+                          "fault", "invalid"})
+_T, _NP = SCALARS.index("t"), SCALARS.index("no_progress_count")
+# sim_track.obs.reward evaluated on Python floats (its xp argument: cos, sin, abs)
+_SCALAR_MATH = types.SimpleNamespace(cos=math.cos, sin=math.sin, abs=abs)
 
 
 @dataclass(frozen=True)
@@ -244,86 +254,81 @@ class TorcsPool:
         return np.asarray([s.core for s in self.slots], dtype=np.float64)
 
     def step(self, actions: np.ndarray, auto_reset: bool = True) -> dict[str, np.ndarray]:
-        """One step of all N cars; returns the arrays of the env API.
+        """One step of all N cars; returns the arrays of the env API (views of step_packed).
 
         With auto_reset a finished car starts its next episode at once (out["obs"] is its
         first observation); without, it stays ended until the next reset().
         """
-        actions = sobs.clip_action(np.asarray(actions, dtype=np.float64).reshape(self.n, 3))
-        if any(s.cli is None for s in self.slots):
+        packed = self.step_packed(actions, auto_reset)
+        d = sobs.OBS_DIM
+        out = {"obs": packed[:, :d], "terminal_obs": packed[:, d:2 * d]}
+        for j, k in enumerate(SCALARS):
+            col = packed[:, 2 * d + j]
+            out[k] = (col > 0.5) if k in BOOL_SCALARS else col
+        out["t"] = out["t"].astype(np.int32)
+        out["no_progress_count"] = out["no_progress_count"].astype(np.int32)
+        return out
+
+    def step_packed(self, actions: np.ndarray, auto_reset: bool = True) -> np.ndarray:
+        """One step of all N cars: f32 [N, 2*29 + len(SCALARS)] = obs, terminal_obs, SCALARS.
+
+        obs is the next episode's first observation where a car finished (auto_reset).
+        """
+        n, slots, r = self.n, self.slots, self.rules
+        acts = sobs.clip_action(np.asarray(actions, dtype=np.float64).reshape(n, 3)).tolist()
+        if any(s.cli is None for s in slots):
             raise RuntimeError("TorcsPool.step before reset")
-        self.reaper.reap()
-        prev_dist = np.asarray([s.core[DIST] for s in self.slots])
-        for i, s in enumerate(self.slots):
-            steer, accel, brake = actions[i]
+        if self.reaper.pending:
+            self.reaper.reap()
+        prev = [s.core[DIST] for s in slots]
+        for s, (steer, accel, brake) in zip(slots, acts, strict=True):
             act = protocol.encode_action(steer, accel, brake, scripted.gear_for(s.core[21]))
             s.history.append(act)
             s.cli.send(act)
-        over = np.zeros(self.n, bool)
-        fault = np.zeros(self.n, bool)
-        for i, s in enumerate(self.slots):
+        cut = [False] * n
+        fault = [False] * n
+        for i, s in enumerate(slots):
             try:
                 s.core = s.cli.recv_core()
             except EpisodeOver:
-                over[i] = True  # TORCS ended the race itself: keep the last message
+                cut[i] = True  # TORCS ended the race itself: keep the last message
             except (TorcsDied, TorcsTimeout, protocol.ProtocolError):
                 self.stats.faults_detected += 1
-                core = self._recover(i)
-                if core is None:
-                    fault[i] = True
+                if self._recover(i) is None:
+                    cut[i] = fault[i] = True
                     self.stats.episodes_cut += 1
-        core = np.asarray([s.core for s in self.slots], dtype=np.float64)
-        out = self._rules(core, prev_dist, over | fault)
-        invalid = core[:, TIMEOUTS] > self.max_timeouts
-        out["truncated"] |= invalid & ~out["terminated"]
-        out["fault"], out["invalid"] = fault, invalid
-        done = out["terminated"] | out["truncated"]
-        self.stats.invalid_episodes += int(invalid.sum())
-        idx = np.flatnonzero(done).tolist()
-        if idx:
-            for i in idx:
-                self._end_episode(i)
-            if not auto_reset:
-                out["obs"] = out["terminal_obs"]
-                return self._counters(out)
+        scalars, done = [], []
+        for i, s in enumerate(slots):
+            c = s.core
+            angle, track_pos, speed_x = c[0], c[20], c[21]
+            cos_a = math.cos(angle)
+            s.no_progress = s.no_progress + 1 if speed_x * cos_a < r.min_progress_kmh else 0
+            s.t += 1
+            off, back = abs(track_pos) > 1.0, cos_a < 0.0
+            stuck = r.no_progress_steps > 0 and s.no_progress >= r.no_progress_steps
+            term = off or back or stuck
+            invalid = c[TIMEOUTS] > self.max_timeouts
+            trunc = (s.t >= r.max_steps or cut[i] or invalid) and not term
+            rew = sobs.reward(speed_x, angle, track_pos, xp=_SCALAR_MATH)
+            scalars.append([rew, term, trunc, 0, 0, c[DIST] - prev[i], c[DIST], off, back,
+                            stuck, fault[i], invalid])
+            done.append(term or trunc)
+            self.stats.invalid_episodes += invalid
+        packed = np.empty((n, 2 * sobs.OBS_DIM + len(SCALARS)), np.float32)
+        terminal = np.asarray([s.core[: sobs.OBS_DIM] for s in slots]) * OBS_SCALE
+        packed[:, sobs.OBS_DIM:2 * sobs.OBS_DIM] = terminal
+        packed[:, 2 * sobs.OBS_DIM:] = scalars
+        idx = [i for i in range(n) if done[i]]
+        for i in idx:
+            self._end_episode(i)
+        if idx and auto_reset:
             self._start_episodes(idx)
-            out["obs"] = raw_obs(np.asarray([s.core for s in self.slots], dtype=np.float64))
+            packed[:, :sobs.OBS_DIM] = raw_obs(np.asarray([s.core for s in slots]))
         else:
-            out["obs"] = out["terminal_obs"]
-        return self._counters(out)
-
-    def _counters(self, out: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        out["t"] = np.asarray([s.t for s in self.slots], np.int32)
-        out["no_progress_count"] = np.asarray([s.no_progress for s in self.slots], np.int32)
-        return out
-
-    def _rules(self, core: np.ndarray, prev_dist: np.ndarray, cut: np.ndarray
-               ) -> dict[str, np.ndarray]:
-        r = self.rules
-        angle, track_pos, speed_x = core[:, 0], core[:, 20], core[:, 21]
-        progress = speed_x * np.cos(angle)
-        no_prog = np.asarray([s.no_progress for s in self.slots]) + 1
-        no_prog[progress >= r.min_progress_kmh] = 0
-        off = np.abs(track_pos) > 1.0
-        backwards = np.cos(angle) < 0.0
-        stuck = (r.no_progress_steps > 0) & (no_prog >= r.no_progress_steps)
-        terminated = off | backwards | stuck
-        t = np.asarray([s.t for s in self.slots]) + 1
-        truncated = ((t >= r.max_steps) | cut) & ~terminated
-        for i, s in enumerate(self.slots):
-            s.t, s.no_progress = int(t[i]), int(no_prog[i])
-        dist = core[:, DIST] - prev_dist
-        return {
-            "terminal_obs": raw_obs(core),
-            "reward": np.asarray(sobs.reward(speed_x, angle, track_pos), np.float32),
-            "terminated": terminated,
-            "truncated": truncated,
-            "distance": dist.astype(np.float32),
-            "distance_raced": core[:, DIST].astype(np.float32),
-            "off_track": off,
-            "backwards": backwards,
-            "no_progress": stuck,
-        }
+            packed[:, :sobs.OBS_DIM] = terminal
+        packed[:, 2 * sobs.OBS_DIM + _T] = [s.t for s in slots]
+        packed[:, 2 * sobs.OBS_DIM + _NP] = [s.no_progress for s in slots]
+        return packed
 
     # ---- lifetime --------------------------------------------------------------------------
     def kill_slot(self, i: int) -> int:
