@@ -1,0 +1,74 @@
+"""Launcher and install pieces that need no TORCS run: race file, port leases, errors."""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from torcs_bridge import install, launcher, paths
+
+
+def _attr(root: ET.Element, section_path: str, name: str) -> str:
+    node = root
+    for part in section_path.split("/"):
+        node = next(s for s in node.findall("section") if s.get("name") == part)
+    return next(a for a in node if a.get("name") == name).get("val")
+
+
+@pytest.mark.skipif(not paths.track_categories(), reason="torcs-data tracks not installed")
+def test_race_file_for_any_installed_track():
+    tracks = paths.track_categories()
+    assert tracks["aalborg"] == "road" and tracks["alpine-1"] == "road"
+    oval = next(t for t, c in tracks.items() if c == "oval")
+    cfg = launcher.RaceConfig(track=oval, fuel_factor=1.5, damage_factor=0.5, laps=3)
+    root = ET.fromstring(launcher.race_xml(cfg).split("\n", 2)[2])  # after the DOCTYPE
+    assert _attr(root, "Tracks/1", "name") == oval
+    assert _attr(root, "Tracks/1", "category") == "oval"
+    assert _attr(root, "Practice", "fuel consumption factor") == "1.5"
+    assert _attr(root, "Practice", "damage factor") == "0.5"
+    assert _attr(root, "Practice", "laps") == "3"
+    assert _attr(root, "Drivers/1", "module") == paths.ROBOT_NAME
+    default = ET.fromstring(launcher.race_xml(launcher.RaceConfig()).split("\n", 2)[2])
+    assert _attr(default, "Practice", "fuel consumption factor") == "0.0"  # -nofuel
+    assert _attr(default, "Practice", "damage factor") == "0.0"  # -nodamage
+
+
+def test_race_config_errors_name_the_field():
+    for kw, word in [({"fuel_factor": -1}, "fuel_factor"), ({"laps": 0}, "laps"),
+                     ({"mode": "x"}, "mode")]:
+        with pytest.raises(ValueError, match=word):
+            launcher.RaceConfig(**kw)
+
+
+def test_port_leases_never_collide(tmp_path, monkeypatch):
+    monkeypatch.setenv(launcher.LOCK_DIR_ENV, str(tmp_path))
+    leases = [launcher.lease_port() for _ in range(20)]
+    try:
+        assert len({lz.port for lz in leases}) == 20
+        # another process/run cannot take a leased port: its flock fails
+        fd = os.open(tmp_path / f"port-{leases[0].port}.lock", os.O_RDWR)
+        with pytest.raises(OSError):
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        leases[0].release()
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # free again once released
+        os.close(fd)
+    finally:
+        for lz in leases:
+            lz.release()
+
+
+def test_install_step_errors_are_clear():
+    with pytest.raises(install.InstallError, match="my step: .*failed"):
+        install.run(["false"], "my step")
+    with pytest.raises(install.InstallError, match="not found"):
+        install.run(["/nonexistent/tool"], "other step")
+
+
+def test_private_cache_dir_override(monkeypatch, tmp_path):
+    monkeypatch.setenv(paths.CACHE_ENV, str(tmp_path / "c"))
+    assert paths.cache_dir() == tmp_path / "c"
+    assert paths.private_libdir() == tmp_path / "c" / "libdir"
+    assert not paths.installed()
