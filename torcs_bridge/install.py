@@ -1,7 +1,8 @@
 """Install real TORCS and our robot: ``python -m torcs_bridge.install`` (idempotent).
 
 Steps (each skipped when its result is already cached, ``--force`` redoes all):
-1. ``apt-get install -y torcs`` when ``torcs-bin`` is missing (needs root).
+1. ``apt-get install -y torcs`` when ``torcs-bin`` is missing (needs root), and g++, make,
+   xz-utils when missing.
 2. The TORCS headers, from Debian's source package, with a private sources list, lists dir
    and cache dir (the system's apt configuration is not touched); plib's ``sg.h``/``ul.h``
    from the ``libplib-dev`` .deb, unpacked privately. Only the needed headers are kept.
@@ -71,6 +72,23 @@ def ensure_torcs() -> None:
         env=env)
     if not paths.TORCS_BIN.exists():
         raise InstallError(f"apt-get installed torcs but {paths.TORCS_BIN} is missing")
+
+
+BUILD_TOOLS = {"g++": "g++", "make": "make", "xz": "xz-utils"}
+
+
+def ensure_tools() -> None:
+    """g++, make and xz (apt-get install when missing and root)."""
+    missing = [pkg for tool, pkg in BUILD_TOOLS.items() if shutil.which(tool) is None]
+    if not missing:
+        return
+    if os.geteuid() != 0:
+        raise InstallError(f"missing build tools {missing}: apt-get install {' '.join(missing)}")
+    log(f"installing build tools {missing}")
+    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+    run(["apt-get", "update"], "apt-get update", env=env)
+    run(["apt-get", "install", "-y", "--no-install-recommends", *missing],
+        "apt-get install build tools", env=env)
 
 
 def _apt_opts(cache: Path) -> list[str]:
@@ -227,6 +245,7 @@ def install(force: bool = False, keep_source: bool = False) -> dict:
     paths.stamp_path().unlink(missing_ok=True)
     t0 = time.monotonic()
     ensure_torcs()
+    ensure_tools()
     inc = fetch_headers(cache)
     if not keep_source:
         for f in (cache / "src").glob("torcs_*.orig.tar.*"):
