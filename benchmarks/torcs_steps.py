@@ -7,7 +7,9 @@ For 1, 2 and 4 instances, with a trivial policy (steer to the axis, throttle to 
   car's message), the fast decode path, no episode logic;
 - ``pool``: the host side of the envs (TorcsPool.step: episode rules, auto-reset, faults);
 - ``io_callback``: TorcsBatchEnv.step in a jitted lax.scan (one ordered io_callback per step
-  for all cars), compile excluded.
+  for all cars), compile excluded;
+- ``direct``: the same env with its default host call (torcs_bridge.host_call "direct": the
+  io_callback effect and lowering without io_callback's per-call device_put).
 Figures are car-steps per second (instances x steps / s), medians over repeats; the
 io_callback figure is also given as a ratio to the client figure measured in the same run.
 Targets: >= 10,000 steps/s for one instance through the client, >= 80 % of it through
@@ -30,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from torcs_bridge import paths, protocol, scripted
+from torcs_bridge import host_call, paths, protocol, scripted
 from torcs_bridge.batch_env import TorcsBatchEnv
 from torcs_bridge.client import ScrClient
 from torcs_bridge.launcher import RaceConfig, TorcsProcess
@@ -91,9 +93,9 @@ def _jnp_policy(obs: jax.Array) -> jax.Array:
     return jnp.stack([steer, accel, jnp.zeros_like(steer)], axis=1)
 
 
-def bench_io_callback(n: int, steps: int, repeats: int) -> list[tuple[float, float]]:
+def bench_env(n: int, steps: int, repeats: int, mode: str) -> list[tuple[float, float]]:
     """(car-steps/s, CPU us per car-step) of TorcsBatchEnv.step in a jitted scan."""
-    benv = TorcsBatchEnv(n)
+    benv = TorcsBatchEnv(n, host_call_mode=mode)
     params = benv.default_params(track="aalborg", max_steps=1_000_000)
     keys = jax.random.split(jax.random.key(0), n)
 
@@ -137,20 +139,27 @@ def main(argv: list[str] | None = None) -> int:
     for n in [int(x) for x in args.instances.split(",")]:
         client = [bench_client(n, steps) for _ in range(repeats)]
         pool = [bench_pool(n, steps) for _ in range(repeats)]
-        io = bench_io_callback(n, steps, repeats)
+        io = bench_env(n, steps, repeats, "io_callback")
+        runs_all = [("client", client), ("pool", pool), ("io_callback", io)]
+        if host_call.DIRECT_AVAILABLE:
+            runs_all.append(("direct", bench_env(n, steps, repeats, "direct")))
         row = {"instances": n}
-        for name, runs in (("client", client), ("pool", pool), ("io_callback", io)):
+        for name, runs in runs_all:
             row[f"{name}_steps_per_s"] = statistics.median(r[0] for r in runs)
             row[f"{name}_cpu_us_per_step"] = statistics.median(r[1] for r in runs)
             row[f"{name}_all_steps_per_s"] = [r[0] for r in runs]
-        row["io_callback_over_client"] = row["io_callback_steps_per_s"] / row[
-            "client_steps_per_s"]
+        for name, _ in runs_all[2:]:
+            row[f"{name}_over_client"] = row[f"{name}_steps_per_s"] / row["client_steps_per_s"]
         rows.append(row)
         print(f"{n} instance(s): client {row['client_steps_per_s']:8.0f} steps/s | pool "
               f"{row['pool_steps_per_s']:8.0f} | io_callback {row['io_callback_steps_per_s']:8.0f}"
               f" ({row['io_callback_over_client']:.0%} of client); Python CPU us/step: client "
               f"{row['client_cpu_us_per_step']:.0f}, pool {row['pool_cpu_us_per_step']:.0f}, "
               f"io_callback {row['io_callback_cpu_us_per_step']:.0f}", flush=True)
+        if "direct_steps_per_s" in row:
+            print(f"    env with the direct host call (default): {row['direct_steps_per_s']:8.0f}"
+                  f" steps/s ({row['direct_over_client']:.0%} of client), Python CPU us/step "
+                  f"{row['direct_cpu_us_per_step']:.0f}", flush=True)
     load1 = os.getloadavg()
     one = next((r for r in rows if r["instances"] == 1), None)
     result = {
@@ -164,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
             "io_callback_over_client": 0.8,
             "met_client": None if one is None else one["client_steps_per_s"] >= 10_000,
             "met_io_callback": None if one is None else one["io_callback_over_client"] >= 0.8,
+            "met_direct": None if one is None or "direct_over_client" not in one
+            else one["direct_over_client"] >= 0.8,
         },
         "machine": {
             "cpu_count": os.cpu_count(),

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from torcs_bridge import paths
+from torcs_bridge import host_call, paths
 from torcs_bridge.batch_env import TorcsBatchEnv
 from torcs_bridge.launcher import RaceConfig
 from torcs_bridge.pool import EpisodeRules, TorcsPool
@@ -35,9 +35,11 @@ def axis_policy(obs: jax.Array) -> jax.Array:
     return jnp.stack([steer, jnp.full_like(steer, 0.4), jnp.zeros_like(steer)], axis=1)
 
 
-def test_batched_env_in_jitted_scan_two_instances():
+@pytest.mark.parametrize("host_call_mode", [
+    m for m in host_call.MODES if m != "direct" or host_call.DIRECT_AVAILABLE])
+def test_batched_env_in_jitted_scan_two_instances(host_call_mode):
     n, steps, max_steps = 2, 400, 150
-    benv = TorcsBatchEnv(n)
+    benv = TorcsBatchEnv(n, host_call_mode=host_call_mode)
     params = benv.default_params(track="aalborg", max_steps=max_steps)
     traces = {"n": 0}
 

@@ -6,6 +6,8 @@
 
 The same interface as ``ddpg_jax.env_api.vmap_env(sim_track.env.SimTrackEnv())``, so the
 DDPG population's jitted ``lax.scan`` / ``while_loop`` drives N TORCS processes in parallel.
+Each reset and step is one ordered host call for all N cars (``torcs_bridge.host_call``:
+io_callback's ordered IO effect; never pure_callback).
 ``params`` is static (no array leaves): track name and episode rules are fixed at trace time,
 so one env object can train on Aalborg and validate on Alpine-1 (each params value compiles
 its own program). ``keys`` are accepted and unused: TORCS always starts on the grid and is
@@ -21,10 +23,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
-from jax.experimental import io_callback
 
 from sim_track import obs as sobs
 from torcs_bridge import paths
+from torcs_bridge.host_call import default_mode, host_call
 from torcs_bridge.launcher import RaceConfig
 from torcs_bridge.pool import SCALARS, EpisodeRules, TorcsPool, raw_obs
 
@@ -58,13 +60,17 @@ class TorcsBatchEnv:
     Args:
         n: number of cars (whales).
         pool: the host pool (default: a new TorcsPool(n)).
+        host_call_mode: "direct" or "io_callback" (torcs_bridge.host_call; default: direct
+            when this JAX supports it).
     """
 
     obs_dim = sobs.OBS_DIM
     action_dim = sobs.ACTION_DIM
 
-    def __init__(self, n: int, pool: TorcsPool | None = None) -> None:
+    def __init__(self, n: int, pool: TorcsPool | None = None,
+                 host_call_mode: str | None = None) -> None:
         self.n = int(n)
+        self.host_call_mode = host_call_mode or default_mode()
         self.pool = pool or TorcsPool(self.n)
         if self.pool.n != self.n:
             raise ValueError(f"pool has {self.pool.n} cars, env wants {self.n}")
@@ -107,10 +113,10 @@ class TorcsBatchEnv:
         """Start N episodes on params.track: (obs f32[N, 29], state)."""
         self._check_n(keys, "reset")
         n = self.n
-        obs = io_callback(
+        obs = host_call(
             functools.partial(self._host_reset, params.track, params.rules()),
             jax.ShapeDtypeStruct((n, self.obs_dim), jnp.float32),
-            ordered=True,
+            mode=self.host_call_mode,
         )
         z = jnp.zeros((n,), jnp.int32)
         return obs, TorcsState(t=z, no_progress=z, distance=jnp.zeros((n,), jnp.float32))
@@ -121,11 +127,11 @@ class TorcsBatchEnv:
         """Step the N cars with auto-reset; see ddpg_jax.env_api and the module docstring."""
         self._check_n(keys, "step")
         n, d = self.n, self.obs_dim
-        packed = io_callback(
+        packed = host_call(
             functools.partial(self._host_step, params.track, params.rules()),
             jax.ShapeDtypeStruct((n, 2 * d + len(SCALARS)), jnp.float32),
             jnp.asarray(actions, jnp.float32),
-            ordered=True,
+            mode=self.host_call_mode,
         )
         col = {k: packed[:, 2 * d + j] for j, k in enumerate(SCALARS)}
         as_bool = lambda k: col[k] > 0.5  # noqa: E731
@@ -145,7 +151,8 @@ class TorcsBatchEnv:
         self.pool.close()
 
     def __repr__(self) -> str:
-        return f"TorcsBatchEnv(n={self.n}, mode={self.pool.race.mode!r})"
+        return (f"TorcsBatchEnv(n={self.n}, mode={self.pool.race.mode!r}, "
+                f"host_call={self.host_call_mode!r})")
 
 
 _ENVS: dict[tuple, TorcsBatchEnv] = {}

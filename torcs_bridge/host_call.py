@@ -1,0 +1,99 @@
+"""One ordered host call per env step: ``jax.experimental.io_callback`` or a leaner lowering.
+
+``host_call(fn, shape, *args)`` runs ``fn(*numpy_args) -> numpy array`` on the host, in
+program order, inside jit / scan / while_loop, exactly like
+``io_callback(fn, shape, *args, ordered=True)``.
+
+Two implementations, the same semantics (ordered IO effect, side effect, a token threaded
+through the program so calls are never dropped, repeated or reordered):
+- ``"io_callback"``: the public API. Each call costs ~100-400 us of host CPU here, mostly
+  ``io_callback_impl`` turning the operands into device arrays (``jax.device_put``) before
+  calling ``fn``.
+- ``"direct"`` (default when available): a primitive with io_callback's own effect
+  (``OrderedIOEffect``) lowered by the same ``emit_python_callback`` that io_callback's
+  lowering uses, but passing XLA's NumPy operands straight to ``fn``: ~10 us per call. It
+  uses JAX internals (``jax._src.callback``); if they are missing or changed, importing this
+  module falls back to ``"io_callback"`` (``DIRECT_AVAILABLE`` says which). Select with
+  ``WOA_TORCS_HOST_CALL=io_callback|direct``.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import numpy as np
+from jax.experimental import io_callback
+
+MODE_ENV = "WOA_TORCS_HOST_CALL"
+MODES = ("direct", "io_callback")
+
+
+def _make_direct() -> Callable[..., Any] | None:
+    try:
+        from jax._src import callback as jcb
+        from jax._src import core as jcore
+        from jax._src import dispatch
+        from jax._src.interpreters import mlir
+
+        effect = jcb._OrderedIOEffect
+        emit = jcb.emit_python_callback
+        token_set = mlir.TokenSet
+    except (ImportError, AttributeError):
+        return None
+
+    prim = jcore.Primitive("woa_torcs_host_call")
+    prim.multiple_results = True
+    prim.def_impl(functools.partial(dispatch.apply_primitive, prim))
+
+    @prim.def_effectful_abstract_eval
+    def _abstract(*avals: Any, callback: Callable, result_avals: tuple) -> tuple:
+        return result_avals, {effect}
+
+    def _lowering(ctx: Any, *args: Any, callback: Callable, result_avals: tuple) -> Any:
+        def _cb(*flat_args: np.ndarray) -> tuple[np.ndarray, ...]:
+            return (np.asarray(callback(*flat_args)),)
+
+        token = ctx.tokens_in.get(effect)
+        result, token, _ = emit(ctx, _cb, token, list(args), ctx.avals_in, ctx.avals_out,
+                                has_side_effect=True, returns_token=True)
+        ctx.set_tokens_out(ctx.tokens_in.update_tokens(token_set({effect: token})))
+        return result
+
+    mlir.register_lowering(prim, _lowering, cacheable=False)
+
+    def direct(fn: Callable, shape: jax.ShapeDtypeStruct, *args: Any) -> jax.Array:
+        aval = jcore.ShapedArray(shape.shape, shape.dtype)
+        return prim.bind(*args, callback=fn, result_avals=(aval,))[0]
+
+    return direct
+
+
+_DIRECT = _make_direct()
+DIRECT_AVAILABLE = _DIRECT is not None
+
+
+def default_mode() -> str:
+    """$WOA_TORCS_HOST_CALL if set, else "direct" when available, else "io_callback"."""
+    mode = os.environ.get(MODE_ENV, "direct" if DIRECT_AVAILABLE else "io_callback")
+    if mode not in MODES:
+        raise ValueError(f"{MODE_ENV}={mode!r}; allowed {MODES}")
+    return mode
+
+
+def host_call(fn: Callable, shape: jax.ShapeDtypeStruct, *args: Any,
+              mode: str | None = None) -> jax.Array:
+    """Ordered host call of ``fn(*numpy args)`` returning one array of ``shape``."""
+    mode = mode or default_mode()
+    if mode == "direct":
+        if _DIRECT is None:
+            raise RuntimeError("host_call mode 'direct' needs JAX internals that this JAX "
+                               "version lacks; use mode 'io_callback'")
+        return _DIRECT(fn, shape, *args)
+    if mode == "io_callback":
+        return io_callback(lambda *a: np.asarray(fn(*(np.asarray(x) for x in a))), shape,
+                           *args, ordered=True)
+    raise ValueError(f"host_call: mode {mode!r}; allowed {MODES}")
