@@ -66,7 +66,7 @@ def default_car(**overrides: float) -> CarParams:
     base = dict(
         mass=1150.0, wheelbase=2.6, half_track=0.8, steer_lock=0.366, wheel_radius=0.33,
         gear_ratios=[3.82 * 4.5, 2.15 * 4.5, 1.56 * 4.5, 1.21 * 4.5, 0.97 * 4.5, 0.8 * 4.5],
-        torque_max=500.0, power_max=330_000.0, rev_limit=940.0, idle=100.0,
+        torque_max=500.0, power_max=330_000.0, rev_limit=940.0, idle=94.2,
         shift_up=0.92, shift_down=0.55, brake_decel=14.0, mu=1.25, downforce=2.2,
         drag=0.42, rolling=0.015, slip_tau=0.05, rear_weight=0.55, spin_gain=0.4,
         yaw_grip=1.15,

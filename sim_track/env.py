@@ -211,7 +211,8 @@ def stack_params(params: list[EnvParams]) -> EnvParams:
     sizes = dict(n_seg=max(t.x.shape[0] for t in tr), n_line=max(t.line_a.shape[0] for t in tr),
                  n_arc=max(t.arc_c.shape[0] for t in tr),
                  w_line=max(t.line_win.shape[1] for t in tr),
-                 w_arc=max(t.arc_win.shape[1] for t in tr))
+                 w_arc=max(t.arc_win.shape[1] for t in tr),
+                 n_loc=max(t.loc_offsets.shape[0] for t in tr))
     padded = [p.replace(track=pad_track(p.track, **sizes)) for p in params]
     return jax.tree.map(lambda *xs: jnp.stack(xs), *padded)
 

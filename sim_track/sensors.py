@@ -13,9 +13,6 @@ import jax.numpy as jnp
 
 from sim_track.tracks import Track
 
-# Sub-segments searched around the last known one (the car moves < 2 m per 20 ms step),
-# nearest first so that ties (a point on a shared boundary) keep the current one.
-LOC_OFFSETS = (0, 1, -1, 2, -2, 3, 4, 5)
 _EPS = 1e-6
 
 
@@ -63,14 +60,14 @@ def project(track: Track, i: jax.Array, x: jax.Array, y: jax.Array) -> tuple[jax
 
 
 def localise(track: Track, seg: jax.Array, x: jax.Array, y: jax.Array) -> tuple[jax.Array, ...]:
-    """Find the sub-segment under (x, y) near ``seg``.
+    """Find the sub-segment under (x, y) among ``seg + track.loc_offsets``.
 
     Returns:
       (seg, u, d, s, heading): sub-segment index, distance into it, signed lateral offset
       (m, + left), arc length from the start line (m) and the track heading there (rad).
     """
     n = track.n_seg
-    cand = (seg + jnp.asarray(LOC_OFFSETS)) % n
+    cand = (seg + track.loc_offsets) % n
     u, d = project(track, cand, x, y)
     outside = jnp.maximum(jnp.maximum(-u, u - track.seg_len[cand]), 0.0)
     best = jnp.argmin(outside)
@@ -79,51 +76,64 @@ def localise(track: Track, seg: jax.Array, x: jax.Array, y: jax.Array) -> tuple[
     return i, ui, di, track.s[i] + ui, track.heading[i] + track.curvature[i] * ui
 
 
-def _line_hits(track: Track, win: jax.Array, px: jax.Array, py: jax.Array,
-               dx: jax.Array, dy: jax.Array) -> jax.Array:
-    """Nearest distance along each ray [R] to the line edges of ``win`` (inf if none)."""
+def _line_terms(track: Track, win: jax.Array, px: jax.Array, py: jax.Array) -> jax.Array:
+    """Per-edge terms of the line edges in ``win``: [5, E] (a - p, e, cross(a - p, e))."""
     a = track.line_a[win].reshape(-1, 2)  # [E, 2]: both sides of each primitive
     e = track.line_e[win].reshape(-1, 2)
     ax, ay = a[:, 0] - px, a[:, 1] - py
     ex, ey = e[:, 0], e[:, 1]
-    num_t = ax * ey - ay * ex  # per edge; t = num_t / denom
+    return jnp.stack([ax, ay, ex, ey, ax * ey - ay * ex])
+
+
+def _line_hits(terms: jax.Array, dx: jax.Array, dy: jax.Array) -> jax.Array:
+    """Nearest distance along each ray [R] to the line edges (inf if none).
+
+    Ray p + t d meets edge a + u e at t = cross(a - p, e) / cross(d, e) and
+    u = cross(a - p, d) / cross(d, e), a hit when t > 0 and 0 <= u <= 1.
+    """
+    ax, ay, ex, ey, num_t = terms
     dxr, dyr = dx[:, None], dy[:, None]  # [R, 1]
     denom = dxr * ey - dyr * ex  # [R, E]
-    num_u = ax * dyr - ay * dxr  # u = num_u / denom, in [0, 1] on the edge
+    num_u = ax * dyr - ay * dxr
     sg = jnp.sign(denom)
     hit = (num_t * sg > 0.0) & (num_u * sg >= 0.0) & (num_u * sg <= jnp.abs(denom))
     return jnp.min(jnp.where(hit, num_t / jnp.where(hit, denom, 1.0), jnp.inf), axis=1)
 
 
-def _arc_hits(track: Track, win: jax.Array, px: jax.Array, py: jax.Array,
-              dx: jax.Array, dy: jax.Array) -> jax.Array:
-    """Nearest distance along each ray [R] to the arc edges of ``win`` (inf if none).
-
-    Ray p + t d meets the circle |x - c| = r at t = -b +/- sqrt(b^2 - q), b = (p - c).d,
-    q = |p - c|^2 - r^2; a root is on the arc when it lies between the start and end
-    radial vectors A, B (each arc turns at most 90 degrees), tested with cross products.
-    """
+def _arc_terms(track: Track, win: jax.Array, px: jax.Array, py: jax.Array) -> jax.Array:
+    """Per-edge terms of the arc edges in ``win``: [6, E]."""
     c = track.arc_c[win].reshape(-1, 2)  # [E, 2]
     r = track.arc_r[win].reshape(-1)
     va = track.arc_a[win].reshape(-1, 2)
     vb = track.arc_b[win].reshape(-1, 2)
     o = jnp.repeat(track.arc_o[win], 2)
-    ox, oy = px - c[:, 0], py - c[:, 1]
+    ox, oy = px - c[:, 0], py - c[:, 1]  # car relative to the centre
     on = jnp.hypot(ox, oy)
-    q = (on - r) * (on + r)
-    c_ao = o * (va[:, 0] * oy - va[:, 1] * ox)  # cross(A, p - c), oriented
-    c_ob = o * (ox * vb[:, 1] - oy * vb[:, 0])  # cross(p - c, B), oriented
+    q = (on - r) * (on + r)  # |p - c|^2 - r^2
+    # chord B -> A (A -> B when clockwise): the arc lies on its left, the centre on its right
+    kx, ky = o * (va[:, 0] - vb[:, 0]), o * (va[:, 1] - vb[:, 1])
+    side0 = kx * (oy - va[:, 1]) - ky * (ox - va[:, 0])  # cross(k, p - c - A)
+    return jnp.stack([ox, oy, q, kx, ky, side0])
+
+
+def _arc_hits(terms: jax.Array, dx: jax.Array, dy: jax.Array) -> jax.Array:
+    """Nearest distance along each ray [R] to the arc edges (inf if none).
+
+    Ray p + t d meets the circle |x - c| = r at t = -b +/- sqrt(b^2 - q), b = (p - c).d,
+    q = |p - c|^2 - r^2. A root is on the arc when it lies on the arc's side of the chord
+    from the start to the end point (exact, as no arc turns more than 90 degrees).
+    """
+    ox, oy, q, kx, ky, side0 = terms
     dxr, dyr = dx[:, None], dy[:, None]  # [R, 1]
     b = ox * dxr + oy * dyr  # [R, E]
-    c_ad = o * (va[:, 0] * dyr - va[:, 1] * dxr)
-    c_db = o * (dxr * vb[:, 1] - dyr * vb[:, 0])
+    dside = kx * dyr - ky * dxr  # cross(k, d)
     disc = b * b - q
     sq = jnp.sqrt(jnp.maximum(disc, 0.0))
-    best = jnp.full(b.shape, jnp.inf)
-    for t in (-b - sq, -b + sq):
-        ok = (disc >= 0.0) & (t > 0.0) & (c_ao + t * c_ad >= 0.0) & (c_ob + t * c_db >= 0.0)
-        best = jnp.minimum(best, jnp.where(ok, t, jnp.inf))
-    return jnp.min(best, axis=1)
+    near, far = -b - sq, -b + sq
+    ok_near = (near > 0.0) & (side0 + near * dside >= 0.0)
+    ok_far = (far > 0.0) & (side0 + far * dside >= 0.0)
+    t = jnp.where(ok_near, near, jnp.where(ok_far, far, jnp.inf))
+    return jnp.min(jnp.where(disc >= 0.0, t, jnp.inf), axis=1)
 
 
 def rangefinders(track: Track, seg: jax.Array, x: jax.Array, y: jax.Array, yaw: jax.Array,
@@ -134,6 +144,11 @@ def rangefinders(track: Track, seg: jax.Array, x: jax.Array, y: jax.Array, yaw: 
     """
     ray = yaw + angles
     dx, dy = jnp.cos(ray), jnp.sin(ray)
-    t_line = _line_hits(track, track.line_win[seg], x, y, dx, dy)
-    t_arc = _arc_hits(track, track.arc_win[seg], x, y, dx, dy)
+    lines = _line_terms(track, track.line_win[seg], x, y)
+    arcs = _arc_terms(track, track.arc_win[seg], x, y)
+    # Materialise the gathered per-edge terms once: without the barrier XLA fuses the
+    # gathers into the [rays, edges] loops and redoes them for every ray (about 1.6x slower).
+    lines, arcs, dx, dy = jax.lax.optimization_barrier((lines, arcs, dx, dy))
+    t_line = _line_hits(lines, dx, dy)
+    t_arc = _arc_hits(arcs, dx, dy)
     return jnp.minimum(jnp.minimum(t_line, t_arc), max_range)

@@ -30,8 +30,9 @@ from sim_track.trackfile import SubSegments, parse_track
 DATA_DIR = Path(__file__).parent / "data"
 TORCS_TRACKS = Path("/usr/share/games/torcs/tracks")
 SHIPPED = ("aalborg", "alpine-1")
-WINDOW_BACK_M = 50.0
-WINDOW_AHEAD_M = 260.0
+WINDOW_BACK_M = 30.0
+WINDOW_AHEAD_M = 220.0
+MAX_STEP_M = 2.0  # the farthest a car moves in one 20 ms step (360 km/h)
 MAX_ARC_SWEEP = np.pi / 2
 EDGE_TOL_M = 0.02
 _FAR = 1.0e6
@@ -48,7 +49,9 @@ class Track:
     Edge primitives: lines ``line_a`` (start, [L, 2 sides, 2]) and ``line_e`` (vector);
     arcs ``arc_c`` (centre), ``arc_r`` (radius), ``arc_a``/``arc_b`` (start/end radial
     vectors), ``arc_o`` (+1 counter-clockwise, -1 clockwise). ``line_win``/``arc_win``
-    [N, W] index the primitives near each sub-segment.
+    [N, W] index the primitives near each sub-segment. ``loc_offsets`` [C] are the
+    sub-segments (relative to the last one, nearest first) searched to localise the car:
+    enough to cover ``MAX_STEP_M`` of travel either way on this track's shortest pieces.
     """
 
     n_seg: jax.Array
@@ -70,6 +73,7 @@ class Track:
     arc_o: jax.Array
     line_win: jax.Array
     arc_win: jax.Array
+    loc_offsets: jax.Array
 
 
 def _pose(sub: SubSegments, i: int, u: float) -> tuple[float, float, float]:
@@ -218,7 +222,29 @@ def track_from_subsegments(sub: SubSegments) -> Track:
         arc_b=f32(e["arc_b"]), arc_o=f32(e["arc_o"]),
         line_win=jnp.asarray(_windows(sub, e["line_s"], e["line_len"])),
         arc_win=jnp.asarray(_windows(sub, e["arc_s"], e["arc_len"])),
+        loc_offsets=jnp.asarray(_loc_offsets(sub)),
     )
+
+
+def _loc_offsets(sub: SubSegments) -> np.ndarray:
+    """Offsets 0, 1, -1, 2, ...: enough sub-segments to cover MAX_STEP_M ahead and behind,
+    as projected on the centreline (on a curve's inside edge that is R / (R - w) longer)."""
+    inner = np.max(1.0 / np.maximum(1.0 - np.abs(sub.curvature) * sub.width / 2.0, 0.1))
+    reach = MAX_STEP_M * inner
+    need = 1
+    while need < sub.n // 2 and np.min(_run_lengths(sub.length, need)) < reach:
+        need += 1
+    offs = [0]
+    for k in range(1, need + 1):
+        offs += [k, -k]
+    return np.asarray(offs, dtype=np.int32)
+
+
+def _run_lengths(length: np.ndarray, k: int) -> np.ndarray:
+    """Cyclic sums of k consecutive sub-segment lengths."""
+    ext = np.concatenate([length, length[:k]])
+    c = np.concatenate([[0.0], np.cumsum(ext)])
+    return c[k:k + len(length)] - c[:len(length)]
 
 
 # ---- shipped data ---------------------------------------------------------------------
@@ -275,7 +301,7 @@ def _pad_rows(a: jax.Array, n: int) -> jax.Array:
 
 
 def pad_track(track: Track, n_seg: int, n_line: int, n_arc: int, w_line: int,
-              w_arc: int) -> Track:
+              w_arc: int, n_loc: int | None = None) -> Track:
     """Pad one track's arrays to the given sizes (padding is never indexed)."""
     def win(a: jax.Array, w: int) -> jax.Array:
         a = jnp.concatenate([a, jnp.repeat(a[:, -1:], w - a.shape[1], 1)], 1)
@@ -289,8 +315,11 @@ def pad_track(track: Track, n_seg: int, n_line: int, n_arc: int, w_line: int,
     lines = {k: _pad_rows(getattr(track, k), n_line) for k in ("line_a", "line_e")}
     arcs = {k: _pad_rows(getattr(track, k), n_arc) for k in
             ("arc_c", "arc_r", "arc_a", "arc_b", "arc_o")}
+    n_loc = track.loc_offsets.shape[0] if n_loc is None else n_loc
+    loc = jnp.concatenate([track.loc_offsets, jnp.zeros((n_loc - track.loc_offsets.shape[0],),
+                                                        jnp.int32)])
     return track.replace(**seg, **lines, **arcs, line_win=win(track.line_win, w_line),
-                         arc_win=win(track.arc_win, w_arc))
+                         arc_win=win(track.arc_win, w_arc), loc_offsets=loc)
 
 
 def stack_tracks(tracks: list[Track]) -> Track:
@@ -303,6 +332,7 @@ def stack_tracks(tracks: list[Track]) -> Track:
         n_arc=max(t.arc_c.shape[0] for t in tracks),
         w_line=max(t.line_win.shape[1] for t in tracks),
         w_arc=max(t.arc_win.shape[1] for t in tracks),
+        n_loc=max(t.loc_offsets.shape[0] for t in tracks),
     )
     padded = [pad_track(t, **sizes) for t in tracks]
     return jax.tree.map(lambda *xs: jnp.stack(xs), *padded)
@@ -311,4 +341,5 @@ def stack_tracks(tracks: list[Track]) -> Track:
 def pad_like(track: Track, other: Track) -> Track:
     """Pad ``track`` to the array shapes of ``other`` (both unstacked)."""
     return pad_track(track, other.x.shape[0], other.line_a.shape[0], other.arc_c.shape[0],
-                     other.line_win.shape[1], other.arc_win.shape[1])
+                     other.line_win.shape[1], other.arc_win.shape[1],
+                     other.loc_offsets.shape[0])
