@@ -39,7 +39,8 @@ SCALARS = ("reward", "terminated", "truncated", "t", "no_progress_count", "dista
            "distance_raced", "off_track", "backwards", "no_progress", "fault", "invalid")
 BOOL_SCALARS = frozenset({"terminated", "truncated", "off_track", "backwards", "no_progress",
                           "fault", "invalid"})
-_T, _NP = SCALARS.index("t"), SCALARS.index("no_progress_count")
+_T_COL = 2 * sobs.OBS_DIM + SCALARS.index("t")
+_NP_COL = 2 * sobs.OBS_DIM + SCALARS.index("no_progress_count")
 # sim_track.obs.reward evaluated on Python floats (its xp argument: cos, sin, abs)
 _SCALAR_MATH = types.SimpleNamespace(cos=math.cos, sin=math.sin, abs=abs)
 
@@ -273,16 +274,22 @@ class TorcsPool:
         """One step of all N cars: f32 [N, 2*29 + len(SCALARS)] = obs, terminal_obs, SCALARS.
 
         obs is the next episode's first observation where a car finished (auto_reset).
+        Per-car work is plain Python on floats (N is small; NumPy's per-call cost dominates).
         """
         n, slots, r = self.n, self.slots, self.rules
-        acts = sobs.clip_action(np.asarray(actions, dtype=np.float64).reshape(n, 3)).tolist()
+        acts = np.asarray(actions, dtype=np.float64).reshape(n, 3).tolist()
         if any(s.cli is None for s in slots):
             raise RuntimeError("TorcsPool.step before reset")
         if self.reaper.pending:
             self.reaper.reap()
         prev = [s.core[DIST] for s in slots]
+        (lo_s, lo_a, lo_b), (hi_s, hi_a, hi_b) = _ACTION_LOW, _ACTION_HIGH
         for s, (steer, accel, brake) in zip(slots, acts, strict=True):
-            act = protocol.encode_action(steer, accel, brake, scripted.gear_for(s.core[21]))
+            # sim_track.obs.clip_action's bounds, on floats
+            act = protocol.encode_action(min(max(steer, lo_s), hi_s),
+                                         min(max(accel, lo_a), hi_a),
+                                         min(max(brake, lo_b), hi_b),
+                                         scripted.gear_for(s.core[21]))
             s.history.append(act)
             s.cli.send(act)
         cut = [False] * n
@@ -297,7 +304,7 @@ class TorcsPool:
                 if self._recover(i) is None:
                     cut[i] = fault[i] = True
                     self.stats.episodes_cut += 1
-        scalars, done = [], []
+        rows, done = [], []
         for i, s in enumerate(slots):
             c = s.core
             angle, track_pos, speed_x = c[0], c[20], c[21]
@@ -310,25 +317,22 @@ class TorcsPool:
             invalid = c[TIMEOUTS] > self.max_timeouts
             trunc = (s.t >= r.max_steps or cut[i] or invalid) and not term
             rew = sobs.reward(speed_x, angle, track_pos, xp=_SCALAR_MATH)
-            scalars.append([rew, term, trunc, 0, 0, c[DIST] - prev[i], c[DIST], off, back,
-                            stuck, fault[i], invalid])
+            terminal = _scaled(c)
+            rows.append(terminal + terminal + [rew, term, trunc, 0, 0, c[DIST] - prev[i],
+                                               c[DIST], off, back, stuck, fault[i], invalid])
             done.append(term or trunc)
             self.stats.invalid_episodes += invalid
-        packed = np.empty((n, 2 * sobs.OBS_DIM + len(SCALARS)), np.float32)
-        terminal = np.asarray([s.core[: sobs.OBS_DIM] for s in slots]) * OBS_SCALE
-        packed[:, sobs.OBS_DIM:2 * sobs.OBS_DIM] = terminal
-        packed[:, 2 * sobs.OBS_DIM:] = scalars
         idx = [i for i in range(n) if done[i]]
         for i in idx:
             self._end_episode(i)
         if idx and auto_reset:
             self._start_episodes(idx)
-            packed[:, :sobs.OBS_DIM] = raw_obs(np.asarray([s.core for s in slots]))
-        else:
-            packed[:, :sobs.OBS_DIM] = terminal
-        packed[:, 2 * sobs.OBS_DIM + _T] = [s.t for s in slots]
-        packed[:, 2 * sobs.OBS_DIM + _NP] = [s.no_progress for s in slots]
-        return packed
+            for i in idx:
+                rows[i][: sobs.OBS_DIM] = _scaled(slots[i].core)
+        for row, s in zip(rows, slots, strict=True):
+            row[_T_COL] = s.t
+            row[_NP_COL] = s.no_progress
+        return np.array(rows, dtype=np.float32)
 
     # ---- lifetime --------------------------------------------------------------------------
     def kill_slot(self, i: int) -> int:
@@ -370,6 +374,14 @@ def _build(core: np.ndarray) -> np.ndarray:
 
 
 OBS_SCALE = _obs_scale()
+_OBS_SCALE_LIST = OBS_SCALE.tolist()
+_ACTION_LOW = sobs.ACTION_LOW.astype(float).tolist()
+_ACTION_HIGH = sobs.ACTION_HIGH.astype(float).tolist()
+
+
+def _scaled(core: list[float]) -> list[float]:
+    """raw_obs of one core row, on Python floats (the first 29 values, times OBS_SCALE)."""
+    return [v * k for v, k in zip(core, _OBS_SCALE_LIST, strict=False)]
 
 
 def raw_obs(core: np.ndarray) -> np.ndarray:
