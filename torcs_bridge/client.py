@@ -77,6 +77,7 @@ class ScrClient:
     def recv_raw(self, timeout_s: float | None = None) -> bytes:
         """The next datagram from the server; TorcsDied / TorcsTimeout otherwise."""
         timeout_s = self.timeout_s if timeout_s is None else timeout_s
+        self._set_slice(max(min(timeout_s, POLL_S), 1e-4))
         deadline = None
         while True:
             try:

@@ -208,15 +208,16 @@ class TorcsProcess:
         self._write_files()
         self.started_at = time.monotonic()
         self.ended_at: float | None = None
-        self.proc = subprocess.Popen(
-            self._argv(),
-            cwd=paths.DATADIR,
-            env=self._env(),
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=open(self.scratch / "stderr.log", "wb"),  # noqa: SIM115
-            start_new_session=True,
-        )
+        with open(self.scratch / "stderr.log", "wb") as err:
+            self.proc = subprocess.Popen(
+                self._argv(),
+                cwd=paths.DATADIR,
+                env=self._env(),
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=err,
+                start_new_session=True,
+            )
 
     def _write_files(self) -> None:
         local = self.scratch / "local"
