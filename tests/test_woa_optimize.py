@@ -13,6 +13,7 @@ from woa_jax.checkpoint import CHECKPOINT_FILE, SETTINGS_FILE
 from woa_jax.space import Integer, SearchSpace, Uniform
 
 SPACE = preset("wide")
+pytestmark = pytest.mark.filterwarnings("ignore::woa_jax.optimize.BoundWarning")
 
 
 def _fitness(xp, values):
@@ -189,7 +190,8 @@ def test_bound_warning_names_dimension():
     assert "n=" not in str(rec[0].message)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        ok = optimize(lambda v: -(v["lr"] - 0.5) ** 2, space, n_whales=8, n_iterations=10)
+        ok = optimize(lambda v: -((v["lr"] - 0.5) ** 2) - 1e-4 * (v["n"] - 50.0) ** 2, space,
+                      n_whales=8, n_iterations=10)
     assert not any(ok.at_bound.values()) and ok.warning is None
 
 

@@ -63,7 +63,7 @@ def make_step(box_fitness: Callable, params: woa.WOAParams, *, fitness_with_key:
         ask_key, tell_key, fit_key = iteration_keys(loop_key, t)
         x, state = woa.ask(ask_key, state, params)
         f = box_fitness(fit_key, x) if fitness_with_key else box_fitness(x)
-        f = jnp.asarray(f, jnp.float32).reshape(params.n_whales)
+        f = jnp.asarray(f, params.lower.dtype).reshape(params.n_whales)
         state = woa.tell(tell_key, x, f, state, params)
         return state, Trace(x, f, state.leader_position, state.leader_score)
 

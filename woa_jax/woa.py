@@ -87,20 +87,27 @@ def make_params(
     variant: str = "reference",
     maximize: bool = False,
     b: float = 1.0,
+    dtype=jnp.float32,
 ) -> WOAParams:
     """Build and validate `WOAParams` for the box [lower, upper]^D.
 
+    `dtype` (float32 by default) is the dtype of positions and scores; float64 needs
+    `jax_enable_x64` (the benchmark uses it to match the reference code's doubles).
+
     Raises:
-        ValueError: unknown variant, n_whales < 1, n_iterations < 1 or a bad box.
+        ValueError: unknown variant, n_whales < 1, n_iterations < 1, a bad box or float64
+            without x64.
     """
+    if jnp.dtype(dtype) == jnp.float64 and not jax.config.jax_enable_x64:
+        raise ValueError("dtype float64 needs jax.config.update('jax_enable_x64', True)")
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {list(VARIANTS)}, got {variant!r}")
     if not isinstance(n_whales, int) or n_whales < 1:
         raise ValueError(f"n_whales must be an integer >= 1, got {n_whales!r}")
     if not isinstance(n_iterations, int) or n_iterations < 1:
         raise ValueError(f"n_iterations must be an integer >= 1, got {n_iterations!r}")
-    lower = jnp.asarray(lower, jnp.float32).reshape(-1)
-    upper = jnp.asarray(upper, jnp.float32).reshape(-1)
+    lower = jnp.asarray(lower, dtype).reshape(-1)
+    upper = jnp.asarray(upper, dtype).reshape(-1)
     if lower.shape != upper.shape or not bool(jnp.all(lower < upper)):
         raise ValueError("lower and upper must have the same shape and lower < upper everywhere")
     return WOAParams(
@@ -124,9 +131,9 @@ def a2_schedule(t, n_iterations: int):
     return -1.0 - t / n_iterations
 
 
-def to_score(fitness: jax.Array, maximize: bool) -> jax.Array:
-    """Fitness -> score to minimise; NaN and +-inf become +inf (the worst)."""
-    fitness = jnp.asarray(fitness, jnp.float32)
+def to_score(fitness: jax.Array, maximize: bool, dtype=jnp.float32) -> jax.Array:
+    """Fitness -> score to minimise (in `dtype`); NaN and +-inf become +inf (the worst)."""
+    fitness = jnp.asarray(fitness, dtype)
     score = -fitness if maximize else fitness
     return jnp.where(jnp.isfinite(score), score, jnp.inf)
 
@@ -149,25 +156,28 @@ def init(key: jax.Array, params: WOAParams, initial: jax.Array | None = None) ->
         A `WOAState` at iteration 0 with no leader yet.
     """
     n, d = params.n_whales, params.n_dims
+    dtype = params.lower.dtype
     if initial is None:
-        u = jax.random.uniform(key, (n, d), jnp.float32)
+        u = jax.random.uniform(key, (n, d), dtype)
         positions = params.lower + u * (params.upper - params.lower)
     else:
-        positions = jnp.clip(jnp.asarray(initial, jnp.float32), params.lower, params.upper)
+        positions = jnp.clip(jnp.asarray(initial, dtype), params.lower, params.upper)
         if positions.shape != (n, d):
             raise ValueError(f"initial must have shape {(n, d)}, got {positions.shape}")
     return WOAState(
         positions=positions,
-        scores=jnp.full((n,), jnp.inf, jnp.float32),
+        scores=jnp.full((n,), jnp.inf, dtype),
         leader_position=(params.lower + params.upper) / 2.0,
-        leader_score=jnp.asarray(jnp.inf, jnp.float32),
+        leader_score=jnp.asarray(jnp.inf, dtype),
         branch=jnp.full((n, d), -1, jnp.int32),
         iteration=jnp.asarray(0, jnp.int32),
         n_evaluations=jnp.asarray(0, jnp.int32),
     )
 
 
-def draw_coefficients(key, a, a2, n_dims: int, n_whales: int, per_dimension: bool):
+def draw_coefficients(
+    key, a, a2, n_dims: int, n_whales: int, per_dimension: bool, dtype=jnp.float32
+):
     """Draw one whale's A, C (Eq. 3-4), l, p (Eq. 6) and random-whale indices.
 
     All from a single `uniform` draw (one threefry call per whale). Reference variant:
@@ -179,7 +189,7 @@ def draw_coefficients(key, a, a2, n_dims: int, n_whales: int, per_dimension: boo
     """
     k = n_dims if per_dimension else 1
     n_idx = 1 if per_dimension else n_dims
-    u = jax.random.uniform(key, (2 * k + 2 + n_idx,))
+    u = jax.random.uniform(key, (2 * k + 2 + n_idx,), dtype)
     r1, r2 = u[:k], u[k : 2 * k]
     if not per_dimension:
         r1, r2 = r1[0], r2[0]
@@ -213,8 +223,8 @@ def move_whale(
     """
     n, d = population.shape
     per_dim = params.variant == "per_dimension"
-    big_a, big_c, l, p, idx = draw_coefficients(key, a, a2, d, n, per_dim)
-    x_rand = population[idx, jnp.arange(d)]
+    big_a, big_c, l, p, idx = draw_coefficients(key, a, a2, d, n, per_dim, population.dtype)
+    x_rand = population[idx, jnp.arange(d)]  # x_rand[j] = population[idx[j], j]
     explore = x_rand - big_a * jnp.abs(big_c * x_rand - x)
     encircle = leader - big_a * jnp.abs(big_c * leader - x)
     spiral = jnp.abs(leader - x) * jnp.exp(params.b * l) * jnp.cos(2.0 * jnp.pi * l) + leader
@@ -265,7 +275,7 @@ def tell(
         The state after iteration `state.iteration` (iteration and n_evaluations advanced).
     """
     del key
-    scores = to_score(fitness, params.maximize)
+    scores = to_score(fitness, params.maximize, state.scores.dtype)
     best = jnp.argmin(scores)
     better = scores[best] < state.leader_score
     return state.replace(
