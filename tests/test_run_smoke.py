@@ -7,6 +7,7 @@ import csv
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -136,3 +137,73 @@ def test_smoke_reruns_as_a_resume_without_training(smoke):
     old = json.loads(before)
     for k in ("search", "records", "final"):
         assert after[k] == old[k]
+
+
+# ---- kill-and-resume: SIGKILL mid-training, SIGINT mid-training, resume: bitwise equal ----
+
+def _start(args: list[str]) -> subprocess.Popen:
+    env = {**os.environ, "WOA_JAX_COMPILE_CACHE": CACHE}
+    return subprocess.Popen([sys.executable, "-m", "woa_jax.run", *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def _nth_checkpoint(pattern: str, run_dir: Path, n: int):
+    """A condition: the n-th distinct write of a file matching pattern has been seen."""
+    seen: set[int] = set()
+
+    def cond() -> bool:
+        for f in run_dir.glob(pattern):
+            try:
+                seen.add(f.stat().st_ino)  # os.replace: every checkpoint is a new inode
+            except FileNotFoundError:
+                pass
+        return len(seen) >= n
+
+    return cond
+
+
+def _wait_for(p: subprocess.Popen, cond, timeout: float = 300) -> bool:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if cond():
+            return True
+        if p.poll() is not None:
+            return False
+        time.sleep(0.005)
+    raise TimeoutError("condition not reached")
+
+
+def _comparable(d: Path) -> dict:
+    r = json.loads((d / "result.json").read_text())
+    return {k: r[k] for k in ("search", "records", "final")}
+
+
+def test_kill_and_resume_is_bitwise_equal(smoke, tmp_path):
+    a = smoke[0]
+    b = tmp_path / "b"
+    args = ["--preset", "smoke", "--no-calibrate", "--no-progress"]
+    # 1) SIGKILL in the search, once learning has started (3rd chunk checkpoint: past warm-up)
+    p = _start([*args, "--run-dir", str(b)])
+    killed_mid = _wait_for(p, _nth_checkpoint("evals/*/state.msgpack", b, 3))
+    os.killpg(p.pid, signal.SIGKILL)
+    p.communicate()
+    assert p.returncode == -signal.SIGKILL and not (b / "result.json").exists()
+    # 2) resume; SIGINT in the final training, past warm-up: clean stop with a checkpoint
+    p = _start(["--resume", str(b), "--no-calibrate", "--no-progress"])
+    stopped_mid = _wait_for(p, _nth_checkpoint("final/state.msgpack", b, 3))
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=300)
+    if stopped_mid:
+        assert p.returncode == 130, err[-3000:]
+        assert "resume with: python -m woa_jax.run --resume" in err
+        assert (b / "final" / "state.msgpack").exists() and not (b / "final.json").exists()
+    # 3) resume to the end
+    p = run_cli(["--resume", str(b), "--no-calibrate", "--no-progress"])
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert _comparable(a) == _comparable(b)
+    assert (a / "whales.json").read_bytes() == (b / "whales.json").read_bytes()
+    assert (a / "final" / "actors.msgpack").read_bytes() == \
+        (b / "final" / "actors.msgpack").read_bytes()
+    assert not list(b.glob("evals/*/state.msgpack"))
+    assert killed_mid and stopped_mid, "a kill landed after its training had ended"

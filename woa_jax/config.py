@@ -133,7 +133,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         critic_hidden=(32, 32),
         buffer_size=1_000,
         warmup_steps=40,
-        chunk_steps=40,
+        chunk_steps=20,
         checkpoint_every_s=0.0,
     ),
     # Real learning in well under an hour on a shared 2-core CPU (see docs/notes/issue-5.md).

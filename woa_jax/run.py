@@ -267,5 +267,18 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+DETERMINISTIC_CPU_FLAG = "--xla_cpu_multi_thread_eigen=false"
+
+
+def deterministic_cpu() -> None:
+    """Single-threaded Eigen matmuls on the CPU: multi-threaded ones may round differently
+    from one process to the next, which would break bitwise resume. Must run before JAX
+    initialises its backend; a user's own setting of the flag in XLA_FLAGS wins."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_multi_thread_eigen" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {DETERMINISTIC_CPU_FLAG}".strip()
+
+
 if __name__ == "__main__":
+    deterministic_cpu()
     sys.exit(main())
