@@ -79,6 +79,31 @@ def test_robot_ignores_and_counts_10000_bad_datagrams():
         proc.close()
 
 
+def test_garbage_during_identification_is_ignored():
+    proc = TorcsProcess(RaceConfig(track="aalborg"))
+    try:
+        cli = ScrClient(proc.port, alive=proc.alive, timeout_s=20)
+        init = protocol.encode_init((0.0,) * 19)
+        bad = [d for d in fuzz_corpus(2000, seed=9) if python_verdict(d) == "X"][:40]
+        deadline = time.monotonic() + 20
+        s = None
+        while s is None and time.monotonic() < deadline:
+            for d in bad:
+                cli.send(d)
+            cli.send(init)
+            try:
+                if cli.recv_raw(0.02) == protocol.IDENTIFIED:
+                    s = cli.recv_sensors()
+            except Exception:  # noqa: BLE001 - not bound yet: retry
+                continue
+        assert s is not None, "never identified"
+        assert s["scrIgnored"][0] >= len(bad)  # garbage before the init was counted
+        assert s["track"][9] > 100  # all 19 rays straight ahead, as asked
+        assert cli.end_episode(wait_s=10)
+    finally:
+        proc.close()
+
+
 def test_lockstep_deadline_ends_with_error_status():
     proc, cli = _start(step_ms=300)
     try:
