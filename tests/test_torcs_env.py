@@ -179,3 +179,27 @@ def test_gym_env_passes_checker_and_drives():
     finally:
         env.close()
     assert "Torcs-Alpine1-v0" in gym.registry
+
+
+def test_fault_past_the_retry_budget_cuts_the_episode_not_the_whale():
+    pool = TorcsPool(1, prelaunch=False, max_retries=0)
+    try:
+        first = pool.reset("aalborg", EpisodeRules(max_steps=10_000))
+        a = np.array([[0.0, 0.5, 0.0]])
+        for _ in range(30):
+            last = pool.step(a)
+        pool.kill_slot(0)
+        out = pool.step(a)
+        assert out["fault"][0] and out["truncated"][0] and not out["terminated"][0]
+        np.testing.assert_array_equal(out["terminal_obs"], last["obs"])  # last good message
+        np.testing.assert_allclose(out["obs"][0], pool_first_obs(first), rtol=0, atol=1e-6)
+        assert pool.stats.episodes_cut == 1 and pool.stats.episodes == 2
+        assert not pool.step(a)["fault"][0]  # and the whale drives on
+    finally:
+        pool.close()
+
+
+def pool_first_obs(core: np.ndarray) -> np.ndarray:
+    from torcs_bridge.pool import raw_obs
+
+    return raw_obs(core)[0]

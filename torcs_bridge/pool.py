@@ -214,7 +214,10 @@ class TorcsPool:
 
     # ---- faults ----------------------------------------------------------------------------
     def _recover(self, i: int) -> list[float] | None:
-        """Relaunch slot i and replay its episode; the current message, or None (cut)."""
+        """Relaunch slot i and replay its episode; the current message, or None (cut).
+
+        On None the slot keeps its last good message (the terminal observation).
+        """
         s = self.slots[i]
         history, expected = list(s.history), list(s.core)
         t, no_progress = s.t, s.no_progress
@@ -226,20 +229,23 @@ class TorcsPool:
             try:
                 self._start_episode(i)
                 self.stats.episodes -= 1  # same episode, retried
-                s.retries = retries
                 core = s.core
                 for k, act in enumerate(history):
                     if k == len(history) - 1 and core != expected:
                         self.stats.replay_mismatches += 1
-                        return None
+                        break
                     s.cli.send(act)
                     core = s.cli.recv_core()
                     self.stats.replayed_steps += 1
-                s.history, s.core, s.t, s.no_progress = history, core, t, no_progress
-                return core
+                else:
+                    s.history, s.core, s.t, s.no_progress = history, core, t, no_progress
+                    s.retries = retries
+                    return core
+                s.retries = self.max_retries  # diverged: retrying would diverge again
             except (TorcsDied, TorcsTimeout, TorcsError, protocol.ProtocolError, EpisodeOver):
                 self.stats.faults_detected += 1
-                continue
+            s.retries = max(s.retries, retries)  # _start_episode zeroes it
+        s.core, s.t, s.no_progress = expected, t, no_progress
         return None
 
     # ---- the env API -----------------------------------------------------------------------
