@@ -141,6 +141,10 @@ class DDPGConfig:
             return int(self.max_recorded_episodes)
         return int(self.n_episodes) if self.n_episodes is not None else 1000
 
+    def replace(self, **changes: Any) -> DDPGConfig:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (for serialisation)."""
         return dataclasses.asdict(self)

@@ -1,0 +1,258 @@
+"""Agent-updates/s of the population DDPG update (ddpg_jax) vs a plain PyTorch DDPG update.
+
+One agent-update = one critic step (Eq. 10-11) + one actor step (Eq. 13) + one soft update of
+both targets (Eq. 12, 14), batch 64, the paper's Table 3 networks (actor 29-300-300-3,
+critic 29-600-(600+3)-1), Adam. JAX runs N agents as one vmapped, jitted update (the code
+path of ddpg_jax.train: ddpg_jax.learner.ddpg_update); PyTorch runs N independent agents in
+a Python loop (the usual way). Both do K updates per timed call on pre-generated batches.
+GFLOP/s counts the matmul FLOPs one update needs (analytic, see ``update_flops``) against a
+float32 matmul roofline (best of JAX and PyTorch on 2048^3) measured in the same run.
+
+    python -m benchmarks.ddpg_updates [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from ddpg_jax import DDPGConfig, HParams
+from ddpg_jax.learner import ddpg_update, learner_init
+from ddpg_jax.replay import Batch
+
+OBS, ACT, BATCH = 29, 3, 64
+RESULTS = Path(__file__).resolve().parent / "results" / "ddpg_updates.json"
+
+
+def update_flops(batch: int = BATCH, obs: int = OBS, act: int = ACT,
+                 a_h: tuple[int, int] = (300, 300), c_h: tuple[int, int] = (600, 600)) -> int:
+    """Matmul FLOPs (2 per multiply-add) one DDPG update needs; elementwise work excluded.
+
+    Per sample: target actor + target critic forward (y, Eq. 11); critic forward, backward
+    for dW of all layers and dX of the hidden layers (Eq. 10); actor forward, critic forward
+    at mu(s) and its backward to the action only, actor backward (Eq. 13).
+    """
+    a1, a2 = a_h
+    c1, c2 = c_h
+    actor_fwd = obs * a1 + a1 * a2 + a2 * act
+    critic_fwd = obs * c1 + (c1 + act) * c2 + c2
+    critic_bwd = critic_fwd + (c2 + c1 * c2)          # dW all + dX out and layer 2
+    critic_to_action = c2 + act * c2                   # dQ/da only
+    actor_bwd = actor_fwd + (a2 * act + a1 * a2)       # dW all + dX out and layer 2
+    mac = (actor_fwd + critic_fwd) + critic_fwd + critic_bwd + actor_fwd + critic_fwd \
+        + critic_to_action + actor_bwd
+    return 2 * batch * mac
+
+
+def _timeit(fn, repeats: int) -> list[float]:
+    out = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t)
+    return out
+
+
+# ---- JAX ------------------------------------------------------------------------------------
+def make_jax(n: int, k: int):
+    """A jitted function doing k population updates of n whales (lax.scan)."""
+    cfg = DDPGConfig(max_batch_size=BATCH, n_episodes=1)
+    hp = HParams.create([1e-4] * n, [1e-3] * n, [0.99] * n, [1e-3] * n, [BATCH] * n)
+    keys = jax.random.split(jax.random.PRNGKey(0), n + 1)
+    learner = jax.jit(jax.vmap(learner_init, in_axes=(0, None, 0, 0, None)),
+                      static_argnums=(1, 4))(keys[1:], OBS, hp.actor_lr, hp.critic_lr, cfg)
+    kb = jax.random.split(keys[0], 5)
+    shp = (k, n, BATCH)
+    batches = Batch(jax.random.normal(kb[0], (*shp, OBS)),
+                    jax.random.uniform(kb[1], (*shp, ACT)),
+                    jax.random.normal(kb[2], shp), jax.random.normal(kb[3], (*shp, OBS)),
+                    jnp.zeros(shp))
+    pop_update = jax.vmap(ddpg_update, in_axes=(0, 0, 0, 0, 0, None))
+
+    @jax.jit
+    def run(lrn, bs):
+        def body(l_, b):
+            l2, cl, al = pop_update(l_, b, hp.gamma, hp.tau, hp.batch_size, cfg)
+            return l2, cl.sum() + al.sum()
+        return jax.lax.scan(body, lrn, bs)
+
+    state = {"l": learner}
+
+    def call():
+        state["l"], losses = run(state["l"], batches)
+        losses.block_until_ready()
+
+    call()  # compile
+    return call
+
+
+def jax_matmul(size: int):
+    """A jitted f32 matmul of size^3 (returns a blocking call)."""
+    a = jax.random.normal(jax.random.PRNGKey(0), (size, size), jnp.float32)
+    f = jax.jit(lambda x: x @ x)
+    f(a).block_until_ready()
+    return lambda: f(a).block_until_ready()
+
+
+# ---- PyTorch --------------------------------------------------------------------------------
+def make_torch(n: int, k: int):
+    """k updates of n independent plain-PyTorch DDPG agents (a Python loop over agents)."""
+    import torch
+    from torch import nn
+
+    class Actor(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.l1, self.l2 = nn.Linear(OBS, 300), nn.Linear(300, 300)
+            self.out = nn.Linear(300, ACT)
+            for p in self.out.parameters():
+                nn.init.uniform_(p, -3e-3, 3e-3)
+
+        def forward(self, s):
+            h = torch.relu(self.l2(torch.relu(self.l1(s))))
+            o = self.out(h)
+            return torch.cat([torch.tanh(o[:, :1]), torch.sigmoid(o[:, 1:])], dim=1)
+
+    class Critic(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.l1, self.l2 = nn.Linear(OBS, 600), nn.Linear(600, 600)
+            self.la, self.out = nn.Linear(ACT, 600, bias=False), nn.Linear(600, 1)
+            for p in self.out.parameters():
+                nn.init.uniform_(p, -3e-3, 3e-3)
+
+        def forward(self, s, a):
+            h = torch.relu(self.l1(s))
+            return self.out(torch.relu(self.l2(h) + self.la(a))).squeeze(-1)
+
+    torch.manual_seed(0)
+    agents = []
+    for _ in range(n):
+        actor, critic = Actor(), Critic()
+        ta, tc = Actor(), Critic()
+        ta.load_state_dict(actor.state_dict())
+        tc.load_state_dict(critic.state_dict())
+        agents.append((actor, critic, ta, tc, torch.optim.Adam(actor.parameters(), lr=1e-4),
+                       torch.optim.Adam(critic.parameters(), lr=1e-3)))
+    g = torch.Generator().manual_seed(1)
+    batches = [[(torch.randn(BATCH, OBS, generator=g), torch.rand(BATCH, ACT, generator=g),
+                 torch.randn(BATCH, generator=g), torch.randn(BATCH, OBS, generator=g),
+                 torch.zeros(BATCH)) for _ in range(n)] for _ in range(k)]
+    gamma, tau = 0.99, 1e-3
+
+    def one(agent, batch):
+        actor, critic, ta, tc, aopt, copt = agent
+        s, a, r, s2, d = batch
+        with torch.no_grad():
+            y = r + gamma * (1 - d) * tc(s2, ta(s2))
+        closs = ((y - critic(s, a)) ** 2).mean()
+        copt.zero_grad()
+        closs.backward()
+        copt.step()
+        aloss = -critic(s, actor(s)).mean()
+        aopt.zero_grad()
+        aloss.backward()
+        aopt.step()
+        with torch.no_grad():
+            for net, tnet in ((actor, ta), (critic, tc)):
+                for p, tp in zip(net.parameters(), tnet.parameters(), strict=True):
+                    tp.mul_(1 - tau).add_(tau * p)
+
+    def call():
+        for bs in batches:
+            for agent, batch in zip(agents, bs, strict=True):
+                one(agent, batch)
+
+    call()  # warm up
+    return call
+
+
+def torch_matmul(size: int):
+    """A float32 torch matmul of size^3."""
+    import torch
+    a = torch.randn(size, size)
+    (a @ a)
+    return lambda: a @ a
+
+
+def main() -> None:
+    """Run the benchmark, print a table and write benchmarks/results/ddpg_updates.json."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="few repeats (about a minute)")
+    ap.add_argument("--pops", default="1,2,4,8,16")
+    ap.add_argument("--out", default=str(RESULTS))
+    args = ap.parse_args()
+    import torch
+    torch.set_num_threads(os.cpu_count() or 1)
+    pops = [int(x) for x in args.pops.split(",")]
+    repeats = 3 if args.quick else 7
+    load0 = os.getloadavg()
+    flops = update_flops()
+
+    mm = 2048
+    mm_fl = 2 * mm**3
+    fj, ft = jax_matmul(mm), torch_matmul(mm)
+    tj, tt = [], []
+    for _ in range(repeats):  # interleaved
+        tj += _timeit(fj, 1)
+        tt += _timeit(ft, 1)
+    roof = {"jax_gflops": mm_fl / statistics.median(tj) / 1e9,
+            "torch_gflops": mm_fl / statistics.median(tt) / 1e9}
+    roof["gflops"] = max(roof["jax_gflops"], roof["torch_gflops"])
+    print(f"f32 matmul {mm}^3 roofline: JAX {roof['jax_gflops']:.1f}, "
+          f"PyTorch {roof['torch_gflops']:.1f} GFLOP/s -> {roof['gflops']:.1f}")
+    print(f"FLOPs per agent-update (matmul, analytic): {flops / 1e6:.1f} MFLOP")
+
+    rows = []
+    print(f"{'N':>3} {'JAX upd/s':>10} {'Torch upd/s':>12} {'ratio':>6} {'JAX GFLOP/s':>12} "
+          f"{'%roof':>6} {'Torch GFLOP/s':>14}")
+    for n in pops:
+        k = max(4, (40 if args.quick else 100) // n)
+        kt = max(2, (10 if args.quick else 25) // n)
+        cj, ct = make_jax(n, k), make_torch(n, kt)
+        sj, st = [], []
+        for _ in range(repeats):  # interleave JAX and PyTorch
+            sj += _timeit(cj, 1)
+            st += _timeit(ct, 1)
+        uj = n * k / statistics.median(sj)
+        ut = n * kt / statistics.median(st)
+        row = {"n": n, "jax_updates_per_s": uj, "torch_updates_per_s": ut, "ratio": uj / ut,
+               "jax_gflops": uj * flops / 1e9, "torch_gflops": ut * flops / 1e9,
+               "jax_roofline_frac": uj * flops / 1e9 / roof["gflops"],
+               "torch_roofline_frac": ut * flops / 1e9 / roof["gflops"],
+               "jax_updates_per_call": n * k, "torch_updates_per_call": n * kt,
+               "jax_times_s": sj, "torch_times_s": st}
+        rows.append(row)
+        print(f"{n:>3} {uj:>10.1f} {ut:>12.1f} {uj / ut:>6.2f} {row['jax_gflops']:>12.1f} "
+              f"{100 * row['jax_roofline_frac']:>5.0f}% {row['torch_gflops']:>14.1f}")
+    load1 = os.getloadavg()
+    out = {
+        "benchmark": "ddpg_updates", "quick": args.quick, "repeats": repeats,
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "machine": {"cpu_count": os.cpu_count(), "processor": platform.processor()
+                    or platform.machine(), "platform": platform.platform(),
+                    "jax": jax.__version__, "torch": torch.__version__,
+                    "torch_threads": torch.get_num_threads(),
+                    "loadavg_before": load0, "loadavg_after": load1,
+                    "under_load": max(load0[0], load1[0]) > 0.5 * (os.cpu_count() or 1)},
+        "update": {"batch": BATCH, "actor": [OBS, 300, 300, ACT],
+                   "critic": [OBS, 600, "600(+3 action)", 1], "flops_per_update": flops},
+        "roofline": {"matmul_size": mm, **roof},
+        "rows": rows,
+    }
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=2))
+    print(f"load average before/after: {load0[0]:.1f}/{load1[0]:.1f}; wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
