@@ -672,6 +672,23 @@ def seeds_info(cfg: ExperimentConfig) -> dict[str, str]:
     }
 
 
+def enable_compile_cache(path: str | None = None) -> str | None:
+    """Turn on JAX's persistent compilation cache (later runs skip most compile time).
+
+    Args:
+      path: cache dir; None: $WOA_JAX_COMPILE_CACHE or ~/.cache/woa_jax/xla; "off": disabled.
+    Returns:
+      The dir used, or None when disabled. Results do not depend on it.
+    """
+    path = path or os.environ.get("WOA_JAX_COMPILE_CACHE") or str(
+        Path.home() / ".cache" / "woa_jax" / "xla")
+    if path.lower() in ("off", "none", "0", ""):
+        return None
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    return path
+
+
 def run_experiment(cfg: ExperimentConfig, run_dir: str | os.PathLike | None = None,
                    resume: bool = False, engine: Engine | None = None,
                    command: str = "") -> dict[str, Any]:

@@ -86,7 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
         default = getattr(ExperimentConfig(), f)
         kw: dict[str, Any] = {"dest": f, "default": None, "help": HELP.get(f, "")}
         if f in PRESETS["quick"]:
-            kw["help"] += " [" + ", ".join(f"{n}: {_show(PRESETS[n][f])}" for n in PRESETS) + "]"
+            kw["help"] += " [" + ", ".join(
+                f"{n}: {_show(PRESETS[n].get(f, default))}" for n in PRESETS) + "]"
         if f == "preset":
             kw["choices"] = cfgmod.PRESET_NAMES
         elif f in ("backend", "validate_backend"):
@@ -204,23 +205,12 @@ def print_budget(cfg: ExperimentConfig, run_dir: Path, out: Any = None) -> None:
           f"buffer {cfg.buffer_size:,}; warm-up {cfg.warmup_steps} steps", file=out)
 
 
-def enable_compile_cache(path: str | None) -> str | None:
-    """Turn on JAX's persistent compilation cache at path (None: env var or default)."""
-    path = path or os.environ.get("WOA_JAX_COMPILE_CACHE") or str(
-        Path.home() / ".cache" / "woa_jax" / "xla")
-    if path.lower() in ("off", "none", "0", ""):
-        return None
-    import jax
-
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    return path
-
-
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status (2: bad input, 130: interrupted)."""
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
+    from woa_jax.experiment import enable_compile_cache
+
     enable_compile_cache(args.compile_cache)
     try:
         cfg, resume = config_from_args(args)
