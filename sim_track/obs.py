@@ -29,7 +29,8 @@ ACTION_DIM = 3  # steer [-1, 1], accel [0, 1], brake [0, 1]
 N_RANGEFINDERS = 19
 RANGEFINDER_RANGE_M = 200.0
 
-# The rangefinder angles (deg, relative to the car axis, positive to the left as in SCR)
+# The rangefinder angles (deg, relative to the car axis, positive to the LEFT here; SCR counts
+# them positive to the right, so torcs_bridge negates them in its SCR(init ...) message)
 # that the common gym_torcs client (snakeoil3_gym.py) sends in its SCR(init ...) message:
 # dense around the heading, +/-45 deg at the sides.
 DEFAULT_RANGEFINDER_ANGLES_DEG = (
