@@ -29,10 +29,10 @@ ACTION_DIM = 3  # steer [-1, 1], accel [0, 1], brake [0, 1]
 N_RANGEFINDERS = 19
 RANGEFINDER_RANGE_M = 200.0
 
-# The rangefinder angles (deg, relative to the car axis, positive to the LEFT here; SCR counts
-# them positive to the right, so torcs_bridge negates them in its SCR(init ...) message)
-# that the common gym_torcs client (snakeoil3_gym.py) sends in its SCR(init ...) message:
-# dense around the heading, +/-45 deg at the sides.
+# The rangefinder angles that the common gym_torcs client (snakeoil3_gym.py) sends in its
+# SCR(init ...) message: dense around the heading, +/-45 deg at the sides. Degrees relative
+# to the car axis, positive to the LEFT in this project; SCR counts them positive to the
+# right, so torcs_bridge negates them on the wire.
 DEFAULT_RANGEFINDER_ANGLES_DEG = (
     -45.0, -19.0, -12.0, -7.0, -4.0, -2.5, -1.7, -1.0, -0.5, 0.0,
     0.5, 1.0, 1.7, 2.5, 4.0, 7.0, 12.0, 19.0, 45.0,
