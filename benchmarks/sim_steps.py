@@ -1,15 +1,18 @@
 """Car-steps per second of sim_track with a scripted policy, inside one jitted lax.scan.
 
-    python -m benchmarks.sim_steps [--quick]
+    python -m benchmarks.sim_steps [--quick] [--track alpine-1] [--host-devices 2]
 
-Batch sizes 1, 8, 64, 1024, 4096 (vmap over cars); also a profile of where one step's time
-goes (physics, localisation, rangefinders, full step) at batch 1024. Medians of repeats;
-writes benchmarks/results/sim_steps.json.
+Batch sizes 1, 8, 64, 1024, 4096 (vmap over cars); the rollout splits one key per car per
+step, as a training loop does. Also where a step's time goes at batch 1024, by ablation:
+the same rollout traced with the rangefinders (or the localisation) replaced by a constant
+stand-in. Medians of repeats, wall time and process CPU time (CPU time is steadier on a
+shared machine); writes benchmarks/results/sim_steps.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import json
 import os
@@ -20,16 +23,30 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from sim_track.car import car_step
-from sim_track.env import SimTrackEnv, read_sensors
+import sim_track.env as env_mod
+from sim_track.env import SimTrackEnv
 from sim_track.scripted import scripted_action
-from sim_track.sensors import localise, rangefinders
 
 RESULTS = Path(__file__).parent / "results" / "sim_steps.json"
 
 
-def _rollout_fn(env: SimTrackEnv, params, batch: int, steps: int):
+def _rollout_fn(env: SimTrackEnv, params, batch: int, steps: int, devices: int = 1):
+    """Jitted rollout of ``batch`` cars for ``steps`` steps (split over host devices)."""
+    if devices > 1:
+        if batch % devices:
+            raise ValueError(f"batch {batch} is not a multiple of --host-devices {devices}")
+        mesh = jax.sharding.Mesh(np.array(jax.devices()[:devices]), ("cars",))
+        local = _rollout_body(env, params, batch // devices, steps)
+        spec = jax.sharding.PartitionSpec("cars")
+        sharded = jax.shard_map(lambda k: local(k[0])[None], mesh=mesh, in_specs=spec,
+                                out_specs=spec, check_vma=False)
+        return jax.jit(lambda key: sharded(jax.random.split(key, devices)).sum())
+    return jax.jit(_rollout_body(env, params, batch, steps))
+
+
+def _rollout_body(env: SimTrackEnv, params, batch: int, steps: int):
     def run(key):
         keys = jax.random.split(key, batch)
         obs, st = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
@@ -44,48 +61,59 @@ def _rollout_fn(env: SimTrackEnv, params, batch: int, steps: int):
         (obs, st), rs = jax.lax.scan(body, (obs, st), jax.random.split(key, steps))
         return rs.sum() + obs.sum()
 
-    return jax.jit(run)
+    return run
 
 
-def _time(fn, arg, repeats: int) -> float:
-    jax.block_until_ready(fn(arg))  # compile + warm
-    times = []
+def _time(fn, arg, repeats: int) -> tuple[float, float]:
+    """Median wall and process-CPU seconds of ``fn(arg)`` after a compile/warm-up call."""
+    jax.block_until_ready(fn(arg))
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         jax.block_until_ready(fn(arg))
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), statistics.median(cpu)
+
+
+@contextlib.contextmanager
+def _without(name: str):
+    """Trace the env with one stage replaced by a constant-cost stand-in (ablation)."""
+    orig = getattr(env_mod, name)
+    if name == "rangefinders":
+        def stub(track, seg, x, y, yaw, angles, max_range=200.0):
+            return jnp.full(angles.shape, 100.0) + 0.0 * x
+    else:
+        def stub(track, seg, x, y):
+            z = 0.0 * x
+            return seg, z, z + 0.1, z, z
+    setattr(env_mod, name, stub)
+    try:
+        yield
+    finally:
+        setattr(env_mod, name, orig)
 
 
 def _profile(env: SimTrackEnv, params, batch: int, steps: int, repeats: int) -> dict:
-    """Seconds per batched step of each stage, each in its own jitted scan."""
-    key = jax.random.key(1)
-    obs, st = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(key, batch), params)
-    act = jnp.tile(jnp.array([0.0, 0.5, 0.0]), (batch, 1))
-    tr, ang = params.track, params.rangefinder_angles
-
-    def scan(f):
-        def run(c):
-            def body(c, _):
-                return f(c), None
-            return jax.lax.scan(body, c, None, length=steps)[0]
-        return jax.jit(run)
-
-    physics = scan(lambda c: jax.vmap(car_step, in_axes=(0, 0, None, None))(
-        c, act, params.car, params.dt))
-    loc = scan(lambda c: c.replace(x=c.x + 1e-3 * jax.vmap(
-        lambda cc, sg: localise(tr, sg, cc.x, cc.y)[2])(c, st.seg)))
-    rays = scan(lambda c: c.replace(x=c.x + 1e-6 * jax.vmap(
-        lambda cc, sg: rangefinders(tr, sg, cc.x, cc.y, cc.yaw, ang).sum())(c, st.seg)))
-    sensors = scan(lambda c: c.replace(x=c.x + 1e-6 * jax.vmap(
-        lambda cc, sg: read_sensors(tr, cc, sg, ang).track.sum())(c, st.seg)))
-    full = scan(lambda c: jax.vmap(env.step, in_axes=(0, 0, 0, None))(
-        jax.random.split(key, batch), c, act, params)[1])
+    """Where a batched step's time goes: the full rollout minus ablated stages (CPU us)."""
     out = {}
-    for name, fn, arg in (("physics", physics, st.car), ("localise", loc, st.car),
-                          ("rangefinders", rays, st.car), ("sensors_total", sensors, st.car),
-                          ("env_step", full, st)):
-        out[name + "_us_per_car_step"] = 1e6 * _time(fn, arg, repeats) / (steps * batch)
+    fns = {"full": _rollout_fn(env, params, batch, steps)}
+    for stage in ("rangefinders", "localise"):
+        with _without(stage):
+            fn = _rollout_fn(env, params, batch, steps)
+            jax.block_until_ready(fn(jax.random.key(0)))  # trace + compile with the stub
+        fns["no_" + stage] = fn
+    for name, fn in fns.items():
+        wall, cpu = _time(fn, jax.random.key(0), repeats)
+        out[name] = {"wall_us_per_car_step": 1e6 * wall / (batch * steps),
+                     "cpu_us_per_car_step": 1e6 * cpu / (batch * steps)}
+    full = out["full"]["cpu_us_per_car_step"]
+    out["share_of_cpu"] = {
+        "rangefinders": 1.0 - out["no_rangefinders"]["cpu_us_per_car_step"] / full,
+        "localise": 1.0 - out["no_localise"]["cpu_us_per_car_step"] / full,
+    }
+    out["share_of_cpu"]["rest (physics, obs, reward, resets, policy, key splits)"] = (
+        1.0 - sum(out["share_of_cpu"].values()))
     return out
 
 
@@ -94,7 +122,12 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--track", default="aalborg")
+    ap.add_argument("--host-devices", type=int, default=1,
+                    help="split each batch over this many XLA host devices (one per core)")
     args = ap.parse_args(argv)
+    if args.host_devices > 1:  # before the CPU backend starts
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                                   f" --xla_force_host_platform_device_count={args.host_devices}")
     env = SimTrackEnv()
     params = env.default_params(args.track, max_steps=5000, random_start=True)
     batches = (1, 8, 64, 1024) if args.quick else (1, 8, 64, 1024, 4096)
@@ -103,17 +136,21 @@ def main(argv: list[str] | None = None) -> None:
     load0 = os.getloadavg()
     for b in batches:
         steps = max(200, min(4000, 400_000 // b)) if not args.quick else max(100, 100_000 // b // 2)
-        fn = _rollout_fn(env, params, b, steps)
-        sec = _time(fn, jax.random.key(0), repeats)
+        devices = args.host_devices if b % args.host_devices == 0 else 1
+        fn = _rollout_fn(env, params, b, steps, devices)
+        sec, cpu = _time(fn, jax.random.key(0), repeats)
         rate = b * steps / sec
-        rows.append({"batch": b, "steps": steps, "seconds_median": sec, "car_steps_per_s": rate})
-        print(f"batch {b:5d}: {rate:12,.0f} car-steps/s  ({steps} steps in {sec:.3f} s)")
+        rows.append({"batch": b, "host_devices": devices, "steps": steps, "seconds_median": sec,
+                     "cpu_seconds_median": cpu, "car_steps_per_s": rate,
+                     "car_steps_per_cpu_s": b * steps / cpu})
+        print(f"batch {b:5d}: {rate:12,.0f} car-steps/s  ({steps} steps in {sec:.3f} s; "
+              f"{b * steps / cpu:,.0f} per CPU-second)")
     prof = _profile(env, params, 1024, 50 if args.quick else 200, repeats)
     for k, v in prof.items():
-        print(f"  {k:32s} {v:8.3f} us")
+        print(f"  {k:14s} {v}")
     result = {
         "benchmark": "sim_steps", "track": args.track, "quick": args.quick,
-        "rows": rows, "profile_batch_1024": prof,
+        "host_devices": args.host_devices, "rows": rows, "profile_batch_1024": prof,
         "targets": {"batch_1024": 500_000, "batch_1": 20_000},
         "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                     "jax": jax.__version__, "backend": jax.default_backend(),
@@ -121,9 +158,11 @@ def main(argv: list[str] | None = None) -> None:
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "note": "shared machine; loadavg shows other engineers' load",
     }
+    out = RESULTS if args.host_devices == 1 else RESULTS.with_name(
+        f"sim_steps_{args.host_devices}dev.json")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {RESULTS}")
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":
