@@ -287,6 +287,7 @@ class Experiment:
         self.root_key = jax.random.key(cfg.seed)
         self._last_eval: tuple[str, dict, dict] | None = None
         self._timing = self._load_timing()
+        self._created = time.monotonic()  # the session's start (calibration included)
 
     # ---- run directory ------------------------------------------------------------------
     def prepare(self, resume: bool = False) -> None:
@@ -441,7 +442,6 @@ class Experiment:
     # ---- stage 4: everything together ---------------------------------------------------
     def run(self) -> dict[str, Any]:
         """All stages; writes result.json, tables, figures and report.md; returns the result."""
-        t0 = time.monotonic()
         try:
             with self.progress:
                 search = self.search()
@@ -456,7 +456,7 @@ class Experiment:
             "records": self.all_records(),
             "final": final,
             "seeds": seeds_info(self.cfg),
-            "timing": self._timing_summary(time.monotonic() - t0),
+            "timing": self._timing_summary(time.monotonic() - self._created),
             "machine": machine_info(),
         }
         write_artefacts(self.run_dir, result)

@@ -11,6 +11,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from woa_jax.report import HP_LABELS, HP_NAMES, REFERENCE_HP, SETS  # noqa: E402
 
@@ -42,6 +43,7 @@ def _curve(ax: Any, y: Any, label: str, ylabel: str, color: str = "tab:blue") ->
         ax.plot(x[w - 1:], np.convolve(y, np.ones(w) / w, "valid"), color=color, lw=2,
                 label=f"{label} (moving mean, {w})")
     ax.set_xlabel("training episode")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -78,6 +80,7 @@ def fig7(result: dict[str, Any], out_dir: Path) -> None:
             ax.plot(x, ys.mean(0), "o-", color=COLORS[which], lw=2,
                     label=f"{which} (mean of {len(ys)} seed(s))")
         ax.set_xlabel("validation episode")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_ylabel(f"{ylabel} per episode")
         ax.set_title(f"{ylabel} on {result['config']['val_track']} (greedy)")
         ax.grid(alpha=0.3)
@@ -97,6 +100,7 @@ def convergence(result: dict[str, Any], out_dir: Path) -> None:
     ax.plot(x, [it["best_so_far"] for it in its], "o-", color="tab:red", label="best so far")
     ax.scatter([], [], s=14, color="gray", label="whales of the iteration")
     ax.set_xlabel("WOA iteration (0 = initial population)")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("fitness (accumulated training reward)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -124,6 +128,7 @@ def whale_positions(result: dict[str, Any], out_dir: Path) -> None:
             ax.set_yscale("log")
         ax.set_title(HP_LABELS[n])
         ax.set_xlabel("iteration")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     fig.suptitle("Whales' positions per iteration (colour = whale; black lines = bounds)")

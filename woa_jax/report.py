@@ -215,7 +215,9 @@ def report_markdown(result: dict[str, Any], h5, r5, h6, r6) -> str:
         f"Wall time: {fmt(t.get('total_s', float('nan')))} s in total (search "
         f"{fmt(t.get('search_s', float('nan')))} s, final trainings "
         f"{fmt(t.get('final_s', float('nan')))} s, validation "
-        f"{fmt(t.get('validation_s', float('nan')))} s; summed over sessions if resumed).",
+        f"{fmt(t.get('validation_s', float('nan')))} s; summed over sessions if resumed; "
+        "compile time is inside the first chunk of each stage). Last session, from start to "
+        f"report (calibration included): {fmt(t.get('last_session_s', float('nan')))} s.",
         "",
         "## Result",
         "",
