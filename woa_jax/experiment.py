@@ -233,27 +233,37 @@ def _hparams(values: dict[str, Any]):
     return ddpg_jax.HParams.create(*(np.asarray(values[n]) for n in HP_NAMES))
 
 
+def _loadavg() -> str:
+    try:
+        return "{:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
+    except OSError:
+        return ""
+
+
 def machine_info() -> dict[str, str]:
     """Versions and machine for the report."""
     import flax
     import optax
 
     try:
+        here = Path(__file__).parent
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, timeout=5, cwd=Path(__file__).parent).stdout.strip()
+                                text=True, timeout=5, cwd=here).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5, cwd=here).stdout
+        if commit and dirty.strip():
+            commit += " (with uncommitted changes)"
     except Exception:  # noqa: BLE001
         commit = ""
-    try:
-        load = "{:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
-    except OSError:
-        load = ""
+    load = _loadavg()
     return {
         "python": sys.version.split()[0], "jax": jax.__version__, "flax": flax.__version__,
         "optax": optax.__version__, "numpy": np.__version__,
         "jax devices": ", ".join(str(d) for d in jax.devices()),
         "platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-        "cpu count": str(os.cpu_count()), "load average at report (1/5/15 min)": load,
+        "cpu count": str(os.cpu_count()), "load average at start (1/5/15 min)": load,
         "git commit": commit or "unknown",
+        "XLA_FLAGS": os.environ.get("XLA_FLAGS", ""),
     }
 
 
@@ -288,6 +298,7 @@ class Experiment:
         self._last_eval: tuple[str, dict, dict] | None = None
         self._timing = self._load_timing()
         self._created = time.monotonic()  # the session's start (calibration included)
+        self._machine = machine_info()  # at the start: the code that ran
 
     # ---- run directory ------------------------------------------------------------------
     def prepare(self, resume: bool = False) -> None:
@@ -457,7 +468,8 @@ class Experiment:
             "final": final,
             "seeds": seeds_info(self.cfg),
             "timing": self._timing_summary(time.monotonic() - self._created),
-            "machine": machine_info(),
+            "machine": {**self._machine,
+                        "load average at report (1/5/15 min)": _loadavg()},
         }
         write_artefacts(self.run_dir, result)
         return result
