@@ -192,6 +192,7 @@ def main() -> None:
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args()
     import torch
+    torch_threads = sorted({1, os.cpu_count() or 1})
     torch.set_num_threads(os.cpu_count() or 1)
     pops = [int(x) for x in args.pops.split(",")]
     repeats = 3 if args.quick else 7
@@ -214,23 +215,31 @@ def main() -> None:
 
     rows = []
     print(f"{'N':>3} {'JAX upd/s':>10} {'Torch upd/s':>12} {'ratio':>6} {'JAX GFLOP/s':>12} "
-          f"{'%roof':>6} {'Torch GFLOP/s':>14}")
+          f"{'%roof':>6} {'Torch GFLOP/s':>14}  (Torch: best of {torch_threads} threads)")
     for n in pops:
         k = max(4, (40 if args.quick else 100) // n)
         kt = max(2, (10 if args.quick else 25) // n)
         cj, ct = make_jax(n, k), make_torch(n, kt)
-        sj, st = [], []
-        for _ in range(repeats):  # interleave JAX and PyTorch
+        sj, st = [], {t: [] for t in torch_threads}
+        for _ in range(repeats):  # interleave JAX and PyTorch (each thread setting)
             sj += _timeit(cj, 1)
-            st += _timeit(ct, 1)
+            for t in torch_threads:
+                torch.set_num_threads(t)
+                st[t] += _timeit(ct, 1)
         uj = n * k / statistics.median(sj)
-        ut = n * kt / statistics.median(st)
+        ut_by = {t: n * kt / statistics.median(v) for t, v in st.items()}
+        best_t = max(ut_by, key=ut_by.get)  # the stronger PyTorch setting is the baseline
+        ut = ut_by[best_t]
         row = {"n": n, "jax_updates_per_s": uj, "torch_updates_per_s": ut, "ratio": uj / ut,
+               "torch_threads": best_t,
+               "torch_updates_per_s_by_threads": {str(t): v for t, v in ut_by.items()},
+               "jax_updates_per_s_best_of": n * k / min(sj),
+               "torch_updates_per_s_best_of": n * kt / min(st[best_t]),
                "jax_gflops": uj * flops / 1e9, "torch_gflops": ut * flops / 1e9,
                "jax_roofline_frac": uj * flops / 1e9 / roof["gflops"],
                "torch_roofline_frac": ut * flops / 1e9 / roof["gflops"],
                "jax_updates_per_call": n * k, "torch_updates_per_call": n * kt,
-               "jax_times_s": sj, "torch_times_s": st}
+               "jax_times_s": sj, "torch_times_s": {str(t): v for t, v in st.items()}}
         rows.append(row)
         print(f"{n:>3} {uj:>10.1f} {ut:>12.1f} {uj / ut:>6.2f} {row['jax_gflops']:>12.1f} "
               f"{100 * row['jax_roofline_frac']:>5.0f}% {row['torch_gflops']:>14.1f}")
@@ -241,7 +250,7 @@ def main() -> None:
         "machine": {"cpu_count": os.cpu_count(), "processor": platform.processor()
                     or platform.machine(), "platform": platform.platform(),
                     "jax": jax.__version__, "torch": torch.__version__,
-                    "torch_threads": torch.get_num_threads(),
+                    "torch_threads_tried": torch_threads,
                     "loadavg_before": load0, "loadavg_after": load1,
                     "under_load": max(load0[0], load1[0]) > 0.5 * (os.cpu_count() or 1)},
         "update": {"batch": BATCH, "actor": [OBS, 300, 300, ACT],

@@ -176,10 +176,8 @@ class Trainer:
             return new, cl, al, ok
 
         def skip(args: tuple) -> tuple:
-            n = args[0].actor_opt.count.shape[0] if hasattr(args[0].actor_opt, "count") \
-                else st.obs.shape[0]
-            z = jnp.zeros(n, jnp.float32)
-            return args[0], z, z, jnp.ones(n, bool)
+            z = jnp.zeros(st.obs.shape[0], jnp.float32)
+            return args[0], z, z, jnp.ones(z.shape, bool)
 
         new, cl, al, ok = jax.lax.cond(jnp.any(learn), do, skip, (st.learner, buf, k_sample))
         keep = learn & ok
