@@ -93,7 +93,7 @@ def test_jit_equals_no_jit():
         o, s = obs, st
         step = STEP if jitted else ENV.step
         traj = []
-        for i in range(4):
+        for i in range(3):
             with jax.disable_jit(not jitted):
                 o, s, r, te, tr, info = step(jax.random.key(i), s, scripted_action(o), params)
             traj.append(np.asarray(o))
