@@ -69,16 +69,28 @@ def run_jax_function(name: str, n_seeds: int, n_whales: int, n_iter: int, repeat
     t0 = time.perf_counter()
     compiled = sweep.lower(keys).compile()
     compile_s = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        state, trace = jax.block_until_ready(compiled(keys))
-        times.append(time.perf_counter() - t0)
+    times = _time_sweep(compiled, keys, repeats)
+    state, _ = compiled(keys)
     final = np.asarray(state.leader_score, np.float64)
     assert int(state.n_evaluations[0]) == n_whales * n_iter
+    _COMPILED[name] = (compiled, keys)
     return {"function": name, "dim": tf.dim, "optimum": tf.optimum, **_stats(final),
             "final": final.tolist(), "compile_s": compile_s,
             "run_s_median": statistics.median(times), "run_s_all": times}
+
+
+_COMPILED: dict = {}  # name -> (compiled sweep, keys), to re-time next to mealpy
+
+
+def _time_sweep(compiled, keys, repeats: int) -> list[float]:
+    import jax
+
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(keys))
+        times.append(time.perf_counter() - t0)
+    return times
 
 
 def mealpy_worker(functions: list[str], n_seeds: int, n_whales: int, n_iter: int) -> dict:
@@ -114,6 +126,26 @@ def run_mealpy(functions, n_seeds, n_whales, n_iter) -> dict | None:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
+def compare_interleaved(names, jax_rows, seeds, whales, iters, repeats) -> dict | None:
+    """Per function: time the JAX sweep, run mealpy's sweep, time the JAX sweep again.
+
+    The machine is shared, so the JAX time used for the ratio is the median of the runs
+    just before and just after mealpy's (`jax_rows[name]["run_s_cmp"]`).
+    """
+    if not names or not MEALPY_PYTHON.exists():
+        return None
+    out: dict = {}
+    for name in names:
+        compiled, keys = _COMPILED[name]
+        before = _time_sweep(compiled, keys, repeats)
+        res = run_mealpy([name], seeds, whales, iters)
+        after = _time_sweep(compiled, keys, repeats)
+        out.update(res)
+        jax_rows[name]["run_s_cmp_all"] = before + after
+        jax_rows[name]["run_s_cmp"] = statistics.median(before + after)
+    return out
+
+
 def _machine() -> dict:
     import jax
 
@@ -135,12 +167,13 @@ def compare(jax_rows: dict, mealpy: dict) -> list[dict]:
         j, m = jax_rows[name], mealpy[name]
         mf = np.asarray(m["final"])
         jf = np.asarray(j["final"])
+        j_s = j.get("run_s_cmp", j["run_s_median"])
         rows.append({
             "function": name,
-            "jax_run_s": j["run_s_median"], "jax_compile_s": j["compile_s"],
+            "jax_run_s": j_s, "jax_compile_s": j["compile_s"],
             "mealpy_s": m["wall_s"],
-            "speedup_run": m["wall_s"] / j["run_s_median"],
-            "speedup_incl_compile": m["wall_s"] / (j["run_s_median"] + j["compile_s"]),
+            "speedup_run": m["wall_s"] / j_s,
+            "speedup_incl_compile": m["wall_s"] / (j_s + j["compile_s"]),
             "jax": _stats(jf), "mealpy": _stats(mf),
             # small p: JAX's finals are larger (worse) than mealpy's
             "p_jax_worse": float(stats.mannwhitneyu(jf, mf, alternative="greater").pvalue),
@@ -219,8 +252,8 @@ def main(argv: list[str] | None = None) -> int:
 
     mealpy = None
     if not args.no_mealpy:
-        cmp_names = [n for n in COMPARE if n in functions]
-        mealpy = run_mealpy(cmp_names, seeds, args.whales, iters) if cmp_names else None
+        mealpy = compare_interleaved([n for n in COMPARE if n in functions], jax_rows, seeds,
+                                     args.whales, iters, args.repeats)
         if mealpy is None:
             print(f"mealpy comparison skipped: no {MEALPY_PYTHON} (see module docstring)")
     cmp_rows = compare(jax_rows, mealpy) if mealpy else []

@@ -8,6 +8,8 @@ give bit-identical runs whichever path runs them.
 
 from __future__ import annotations
 
+import sys
+import types
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -392,3 +394,13 @@ def _result(space, params, state, hist, backend, settings) -> Result:
         state=state,
         settings=settings,
     )
+
+
+class _CallableModule(types.ModuleType):
+    """`woa_jax.optimize` is both this module and, called, the `optimize` function."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Result:
+        return optimize(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule
