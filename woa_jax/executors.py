@@ -167,7 +167,7 @@ def _worker_trainer(cfg_dict: dict[str, Any], n: int, max_batch: int) -> Any:
 
 def train_chunk(cfg_dict: dict[str, Any], keys: np.ndarray, values: dict[str, np.ndarray],
                 max_batch: int, name: str, tracker: Any = None,
-                pid_dir: str | None = None) -> dict[str, np.ndarray]:
+                pid_dir: str | None = None, hold_s: float = 0.0) -> dict[str, np.ndarray]:
     """One Ray task: train a chunk of whales (one vmapped program) to the end.
 
     Args:
@@ -178,8 +178,10 @@ def train_chunk(cfg_dict: dict[str, Any], keys: np.ndarray, values: dict[str, np
       name: the task's name (its whales), for the tracker and the pid file.
       tracker: a `Tracker` actor handle (attempt count and progress), or None.
       pid_dir: if set, write ``<name>.<attempt>.pid`` there (tests kill that worker).
+      hold_s: tests only: sleep this long after writing the pid (a window to kill it in).
     Returns:
-      The trainer's per-whale results plus ``retries`` (int32 [n]: reruns of this task).
+      The trainer's per-whale results plus ``retries`` (int32 [n]: reruns of this task)
+      and ``task_s`` (f64 [n]: the task's wall time on the worker, trainer build included).
     """
     import ddpg_jax
 
@@ -190,6 +192,8 @@ def train_chunk(cfg_dict: dict[str, Any], keys: np.ndarray, values: dict[str, np
         attempt = int(ray.get(tracker.start.remote(name)))
     if pid_dir:
         Path(pid_dir, f"{name}.{attempt}.pid").write_text(str(os.getpid()))
+    time.sleep(hold_s)
+    t0 = time.monotonic()
     n = int(np.asarray(keys).shape[0])
     trainer = _worker_trainer(cfg_dict, n, max_batch)
     hp = ddpg_jax.HParams.create(*(np.asarray(values[k]) for k in HP_ORDER))
@@ -204,6 +208,7 @@ def train_chunk(cfg_dict: dict[str, Any], keys: np.ndarray, values: dict[str, np
             tracker.report.remote(name, frac.tolist())
     res = trainer.results(state)
     res["retries"] = np.full(n, attempt, np.int32)
+    res["task_s"] = np.full(n, time.monotonic() - t0, np.float64)
     return res
 
 
@@ -268,13 +273,15 @@ class RayExecutor:
       max_retries: reruns of a task whose worker died (Ray's max_retries), >= 0.
       cpus_per_task: CPUs each task reserves (TORCS: about one per whale of the chunk).
       pid_dir: tests only: tasks write their worker's pid there.
+      hold_s: tests only: tasks wait this long after writing their pid.
       poll_s: seconds between progress polls.
     """
 
     name = "ray"
 
     def __init__(self, address: str | None = None, chunk_size: int = 0, max_retries: int = 3,
-                 cpus_per_task: float = 1.0, pid_dir: str | None = None, poll_s: float = 0.5):
+                 cpus_per_task: float = 1.0, pid_dir: str | None = None, hold_s: float = 0.0,
+                 poll_s: float = 0.5):
         if chunk_size < 0:
             raise ExecutorError(f"option 'chunk_size': must be >= 0 (0 = one chunk per "
                                 f"worker), got {chunk_size}")
@@ -288,6 +295,7 @@ class RayExecutor:
         self.max_retries = int(max_retries)
         self.cpus_per_task = float(cpus_per_task)
         self.pid_dir = pid_dir
+        self.hold_s = float(hold_s)
         self.poll_s = poll_s
         self._started = False
         self._task = None
@@ -360,7 +368,7 @@ class RayExecutor:
                 continue
             name = f"{eid_short(work)}-w{sl.start}-{sl.stop - 1}"
             ref = task.remote(cfg_dict, keys[sl], take(values, sl), max_batch, name,
-                              self._tracker, self.pid_dir)
+                              self._tracker, self.pid_dir, self.hold_s)
             pending[ref] = i
         names = {i: f"{eid_short(work)}-w{sl.start}-{sl.stop - 1}" for i, sl in
                  enumerate(slices)}
