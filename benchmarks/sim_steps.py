@@ -32,28 +32,29 @@ from sim_track.scripted import scripted_action
 RESULTS = Path(__file__).parent / "results" / "sim_steps.json"
 
 
-def _rollout_fn(env: SimTrackEnv, params, batch: int, steps: int, devices: int = 1):
+def _rollout_fn(env: SimTrackEnv, params, batch: int, steps: int, devices: int = 1,
+                split: bool = True):
     """Jitted rollout of ``batch`` cars for ``steps`` steps (split over host devices)."""
     if devices > 1:
         if batch % devices:
             raise ValueError(f"batch {batch} is not a multiple of --host-devices {devices}")
         mesh = jax.sharding.Mesh(np.array(jax.devices()[:devices]), ("cars",))
-        local = _rollout_body(env, params, batch // devices, steps)
+        local = _rollout_body(env, params, batch // devices, steps, split)
         spec = jax.sharding.PartitionSpec("cars")
         sharded = jax.shard_map(lambda k: local(k[0])[None], mesh=mesh, in_specs=spec,
                                 out_specs=spec, check_vma=False)
         return jax.jit(lambda key: sharded(jax.random.split(key, devices)).sum())
-    return jax.jit(_rollout_body(env, params, batch, steps))
+    return jax.jit(_rollout_body(env, params, batch, steps, split))
 
 
-def _rollout_body(env: SimTrackEnv, params, batch: int, steps: int):
+def _rollout_body(env: SimTrackEnv, params, batch: int, steps: int, split: bool = True):
     def run(key):
         keys = jax.random.split(key, batch)
         obs, st = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
 
         def body(carry, k):
             obs, st = carry
-            ks = jax.random.split(k, batch)
+            ks = jax.random.split(k, batch) if split else keys  # ablation: reuse keys
             obs, st, r, term, trunc, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
                 ks, st, scripted_action(obs), params)
             return (obs, st), r.sum()
@@ -97,7 +98,8 @@ def _without(name: str):
 def _profile(env: SimTrackEnv, params, batch: int, steps: int, repeats: int) -> dict:
     """Where a batched step's time goes: the full rollout minus ablated stages (CPU us)."""
     out = {}
-    fns = {"full": _rollout_fn(env, params, batch, steps)}
+    fns = {"full": _rollout_fn(env, params, batch, steps),
+           "no_key_split": _rollout_fn(env, params, batch, steps, split=False)}
     for stage in ("rangefinders", "localise"):
         with _without(stage):
             fn = _rollout_fn(env, params, batch, steps)
@@ -111,8 +113,9 @@ def _profile(env: SimTrackEnv, params, batch: int, steps: int, repeats: int) -> 
     out["share_of_cpu"] = {
         "rangefinders": 1.0 - out["no_rangefinders"]["cpu_us_per_car_step"] / full,
         "localise": 1.0 - out["no_localise"]["cpu_us_per_car_step"] / full,
+        "key split (the caller's)": 1.0 - out["no_key_split"]["cpu_us_per_car_step"] / full,
     }
-    out["share_of_cpu"]["rest (physics, obs, reward, resets, policy, key splits)"] = (
+    out["share_of_cpu"]["rest (physics, obs, reward, resets, policy)"] = (
         1.0 - sum(out["share_of_cpu"].values()))
     return out
 
