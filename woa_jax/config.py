@@ -124,8 +124,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     "smoke": dict(
         n_whales=2,
         n_iterations=1,
-        episodes=2,
-        max_steps=60,
+        episodes=3,
+        max_steps=100,
         val_episodes=2,
         val_max_steps=80,
         n_seeds=1,

@@ -26,7 +26,7 @@ ALIASES = {"n_whales": "whales", "n_iterations": "iterations", "n_seeds": "seeds
 
 EPILOG = """presets:
   smoke   plumbing check, every artefact in < 2 min on a 2-core CPU: 2 whales x 1 iteration,
-          2 episodes of <= 60 steps, tiny 32-unit networks (not Table 3), 1 seed.
+          3 episodes of <= 100 steps, tiny 32-unit networks (not Table 3), 1 seed.
   quick   the default: real learning in well under an hour on a 2-core CPU (budget picked
           from measured throughput; see docs/notes/issue-5.md): {quick}
   paper   Section 5.2: 8 whales x 10 iterations, 2000 episodes of <= 100,000 steps, Table 3
