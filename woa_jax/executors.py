@@ -33,6 +33,11 @@ import numpy as np
 from woa_jax.config import ConfigError
 
 EXECUTORS = ("local", "ray")
+# XLA's CPU backend reduces the rows of an [N, B] array one way for N < 8 and another way for
+# N >= 8 (different summation order; tests/test_ray_chunking.py pins it). DDPG's losses are such
+# reductions over the minibatch, vmapped over whales, so a chunk is bitwise the whole
+# population only on the same side of this threshold; otherwise equal up to float rounding.
+XLA_CPU_ROW_BLOCK = 8
 RAY_INSTALL = 'pip install ".[ray]"'
 HP_ORDER = ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")
 
@@ -86,6 +91,12 @@ def chunk_slices(n: int, chunk_size: int) -> list[slice]:
 def balanced_chunk_size(n: int, workers: int) -> int:
     """The chunk size that gives one chunk per worker (ceil(n / workers))."""
     return max(1, math.ceil(n / max(int(workers), 1)))
+
+
+def bitwise_chunking(n: int, slices: list[slice]) -> bool:
+    """True when chunking n whales into `slices` keeps results bitwise (XLA CPU, see above)."""
+    big = n >= XLA_CPU_ROW_BLOCK
+    return all((s.stop - s.start >= XLA_CPU_ROW_BLOCK) == big for s in slices)
 
 
 def take(values: Mapping[str, Any], sl: slice) -> dict[str, np.ndarray]:
@@ -298,6 +309,7 @@ class RayExecutor:
         self.hold_s = float(hold_s)
         self.poll_s = poll_s
         self._started = False
+        self._warned = False
         self._task = None
         self._tracker = None
 
@@ -354,6 +366,13 @@ class RayExecutor:
         self.connect()
         size = self.chunk_size or balanced_chunk_size(n, self.workers())
         slices = chunk_slices(n, size)
+        if not bitwise_chunking(n, slices) and not self._warned:
+            self._warned = True
+            exp.progress.message(
+                f"ray executor: chunks of {size} of {n} whales: results equal the local "
+                "executor's up to float rounding, not bitwise (XLA CPU sums rows differently "
+                f"below {XLA_CPU_ROW_BLOCK}); use --ray-chunk-size {XLA_CPU_ROW_BLOCK} or more "
+                "for bitwise equality")
         keys = whale_keys(key, n)
         cfg_dict = exp.cfg.to_dict()
         max_batch = exp._search_max_batch()
