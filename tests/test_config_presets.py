@@ -116,3 +116,14 @@ def test_budget_counts():
     assert b["val_env_steps_max"] == 4 * 5 * 7
     steps = C.resolve("smoke", {"total_steps": 300})
     assert C.training_steps_max(steps) == 300
+
+
+def test_random_start_only_on_jaxsim_and_old_configs_resume():
+    with pytest.raises(C.ConfigError, match="'random_start': only with backend jaxsim"):
+        C.resolve("smoke", {"random_start": True, "backend": "torcs"})
+    with pytest.raises(C.ConfigError, match="'val_random_start'"):
+        C.resolve("smoke", {"val_random_start": True, "validate_backend": "torcs"})
+    cfg = C.resolve("smoke")
+    old = {k: v for k, v in cfg.to_dict().items() if k != "val_random_start"}
+    assert C.diff(old, cfg.to_dict()) == []  # written before the option existed: default
+    assert C.diff(old, cfg.replace(val_random_start=True).to_dict()) == ["val_random_start"]

@@ -183,3 +183,18 @@ def test_run_dir_checks(full_run, tmp_path):
                 experiment.prepare_run_dir(ro / "run", _cfg(), resume=False)
         finally:
             ro.chmod(0o700)
+
+
+def test_engine_passes_random_start_per_purpose():
+    calls = []
+
+    def factory(track, max_steps, n, purpose, **kw):
+        calls.append((track, max_steps, n, purpose, kw))
+        return probe_factory(track, max_steps, n, purpose)
+
+    cfg = _cfg(val_random_start=True, train_track="aalborg", val_track="alpine-1")
+    eng = experiment.Engine(cfg, env_factory=factory)
+    eng._env(eng.env_factory, cfg.train_track, cfg.max_steps, 2, "train")
+    eng._env(eng.val_env_factory, cfg.val_track, cfg.val_max_steps, 2, "validate")
+    assert calls == [("aalborg", H, 2, "train", {}),
+                     ("alpine-1", H, 2, "validate", {"random_start": True})]

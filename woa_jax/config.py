@@ -54,8 +54,10 @@ class ExperimentConfig:
     episodes: int = 2000
     max_steps: int = 100_000
     total_steps: int = 0  # 0 = the paper's budget form (episodes); > 0 = steps per whale
+    random_start: bool = False  # training episodes start anywhere on the track (jaxsim)
     val_episodes: int = 10
     val_max_steps: int = 10_000
+    val_random_start: bool = False  # validation episodes start anywhere (jaxsim)
     n_seeds: int = 3
     seed: int = 0
     actor_hidden: tuple[int, ...] = (300, 300)
@@ -101,6 +103,11 @@ HELP = {
     "max_steps": "maximum steps of a training episode (paper: 100000)",
     "total_steps": "if > 0: train each whale for exactly this many env steps instead of "
     "`episodes` episodes (0 = the paper's episode budget)",
+    "random_start": "start each training episode at one of 64 points along the track "
+    "(jaxsim only; default: the start line, as the paper)",
+    "val_random_start": "start each validation episode at one of 64 points along the track "
+    "(jaxsim only; with the fixed start line, a greedy agent's episodes on the JAX car are "
+    "identical)",
     "val_episodes": "greedy validation episodes per agent (paper: 10)",
     "val_max_steps": "maximum steps of a validation episode (paper: 10000)",
     "n_seeds": "seeds of the final best-vs-reference trainings (paper: 1)",
@@ -295,6 +302,12 @@ def validate(cfg: ExperimentConfig) -> None:
         _choice("validate_backend", cfg.validate_backend, BACKENDS)
     _choice("space", cfg.space, SPACES)
     _choice("noise", cfg.noise, NOISES)
+    if cfg.random_start and cfg.backend != "jaxsim":
+        raise ConfigError("option 'random_start': only with backend jaxsim; allowed: false "
+                          f"with backend {cfg.backend}")
+    if cfg.val_random_start and cfg.resolved_validate_backend != "jaxsim":
+        raise ConfigError("option 'val_random_start': only with validate_backend jaxsim; "
+                          "allowed: false with torcs")
     _track_ok("train_track", cfg.train_track)
     _track_ok("val_track", cfg.val_track)
     _positive(cfg, ("n_whales",), 2)
@@ -325,7 +338,10 @@ def validate(cfg: ExperimentConfig) -> None:
 def diff(stored: dict[str, Any], requested: dict[str, Any]) -> list[str]:
     """Keys (results-changing ones only) whose values differ between two config dicts."""
     keys = sorted((set(stored) | set(requested)) - set(NON_RESULT_KEYS))
-    return [k for k in keys if _norm(stored.get(k)) != _norm(requested.get(k))]
+    # a key missing from a stored config (written before the option existed) had its default
+    dflt = ExperimentConfig().to_dict()
+    return [k for k in keys if _norm(stored.get(k, dflt.get(k))) != _norm(
+        requested.get(k, dflt.get(k)))]
 
 
 def _norm(v: Any) -> Any:

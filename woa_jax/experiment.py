@@ -70,13 +70,19 @@ class Interrupted(Exception):
 EnvFactory = Callable[[str, int, int, str], tuple[Any, Any]]
 
 
-def jaxsim_env(track: str, max_steps: int, n: int, purpose: str) -> tuple[Any, Any]:
-    """The pure-JAX car (sim_track), batched with vmap: (benv, env_params)."""
+def jaxsim_env(track: str, max_steps: int, n: int, purpose: str,
+               random_start: bool = False) -> tuple[Any, Any]:
+    """The pure-JAX car (sim_track), batched with vmap: (benv, env_params).
+
+    random_start: draw each episode's start from 64 points spread along the track
+    (default: the start line, as TORCS's practice race).
+    """
     from ddpg_jax.env_api import vmap_env
     from sim_track.env import SimTrackEnv
 
     env = SimTrackEnv()
-    return vmap_env(env), env.default_params(track=track, max_steps=max_steps)
+    return vmap_env(env), env.default_params(track=track, max_steps=max_steps,
+                                             random_start=random_start)
 
 
 def torcs_env(track: str, max_steps: int, n: int, purpose: str) -> tuple[Any, Any]:
@@ -149,7 +155,9 @@ class Engine:
         self._envs: list[Any] = []
 
     def _env(self, factory: EnvFactory, track: str, max_steps: int, n: int, purpose: str):
-        benv, params = factory(track, max_steps, n, purpose)
+        random = self.cfg.random_start if purpose == "train" else self.cfg.val_random_start
+        extra = {"random_start": True} if random else {}
+        benv, params = factory(track, max_steps, n, purpose, **extra)
         self._envs.append(benv)
         return benv, params
 

@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
         elif f == "noise":
             kw["choices"] = cfgmod.NOISES
         elif isinstance(default, bool):
-            pass
+            kw.update(action="store_const", const=True)
         elif isinstance(default, int):
             kw.update(type=int, metavar="N")
         elif isinstance(default, float):
