@@ -228,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print_budget(cfg, exp.run_dir)
-    if not args.no_calibrate:
+    if not args.no_calibrate and not (exp.run_dir / experiment.SEARCH_FILE).exists():
         t0 = time.monotonic()
         cal = experiment.calibrate(exp)
         est = experiment.estimate(cfg, cal)
