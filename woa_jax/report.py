@@ -167,8 +167,9 @@ def at_bound_warning(result: dict[str, Any]) -> str:
     return (
         "**Warning: search-range problem.** The best whale sits within 1 % of a bound of the "
         f"search space for: {', '.join(names)}. The optimum may lie outside the range searched "
-        "(the paper's own Table 5 optimum lies outside its Table 2 ranges); widen the space "
-        "(`--space wide`) or the bound and search again."
+        "(the paper's own Table 5 optimum lies outside its Table 2 ranges); search again with "
+        "a wider bound (`--space wide` when this was `paper`, or a custom `SearchSpace` with "
+        "`woa_jax.optimize` and `experiment.Experiment(...).fitness`)."
     )
 
 
@@ -198,6 +199,9 @@ def report_markdown(result: dict[str, Any], h5, r5, h6, r6) -> str:
     s = result["search"]
     t = result.get("timing", {})
     m = result.get("machine", {})
+    per = (f"{cfg['total_steps']} env steps per training (episodes of at most "
+           f"{cfg['max_steps']} steps)" if cfg.get("total_steps")
+           else f"{cfg['episodes']} episodes of at most {cfg['max_steps']} steps per training")
     lines = [
         f"# WOA-tuned DDPG: run report ({cfg['preset']} preset)",
         "",
@@ -207,8 +211,7 @@ def report_markdown(result: dict[str, Any], h5, r5, h6, r6) -> str:
         f" training track {cfg['train_track']}, validation track {cfg['val_track']}, "
         f"search space `{cfg['space']}`. {cfg['n_whales']} whales x {cfg['n_iterations']} "
         f"iterations ({s.get('n_evaluations', '?')} trainings in the search), "
-        f"{cfg['episodes']} episodes of at most {cfg['max_steps']} steps per training; "
-        f"networks actor {cfg['actor_hidden']}, critic {cfg['critic_hidden']}; "
+        f"{per}; networks actor {cfg['actor_hidden']}, critic {cfg['critic_hidden']}; "
         f"final trainings over {cfg['n_seeds']} seed(s), each validated greedily for "
         f"{cfg['val_episodes']} episodes of at most {cfg['val_max_steps']} steps.",
         "",
@@ -216,8 +219,9 @@ def report_markdown(result: dict[str, Any], h5, r5, h6, r6) -> str:
         f"{fmt(t.get('search_s', float('nan')))} s, final trainings "
         f"{fmt(t.get('final_s', float('nan')))} s, validation "
         f"{fmt(t.get('validation_s', float('nan')))} s; summed over sessions if resumed; "
-        "compile time is inside the first chunk of each stage). Last session, from start to "
-        f"report (calibration included): {fmt(t.get('last_session_s', float('nan')))} s.",
+        "compile time is inside the first chunk of each stage)."
+        + (" Last session, from start to report (calibration included): "
+           f"{fmt(t['last_session_s'])} s." if "last_session_s" in t else ""),
         "",
         "## Result",
         "",
