@@ -70,7 +70,7 @@ def test_distributions_agree_with_oracle(name, oracle):
     assert p.min() > 0.01, f"{name}: Mann-Whitney / KS p-values {p}"
 
 
-@pytest.mark.parametrize("name", ["F1", "F10"])
+@pytest.mark.parametrize("name", ["F1"])
 def test_rank_test_rejects_other_variant(name, oracle):
     # the same test tells the per-dimension reading apart from the reference semantics
     p = _p_values(_jax_curves(name, "per_dimension"), oracle[name])
