@@ -114,3 +114,21 @@ def test_resume_takes_the_stored_config(tmp_path, capsys):
 def test_resume_needs_a_run_dir(tmp_path, capsys):
     rc, _, err = _main(["--resume", str(tmp_path)], capsys)
     assert rc == 2 and "option 'resume'" in err and "config.toml" in err
+
+
+def test_live_progress_display_shows_phase_whales_best_and_eta():
+    import io
+
+    import numpy as np
+    from rich.console import Console
+
+    from woa_jax.progress import RunProgress
+
+    buf = io.StringIO()
+    with RunProgress(6, console=Console(file=buf, force_terminal=True, width=140)) as p:
+        p.phase("search (2 whales x 2 iterations)")
+        p.update(np.array([0.5, 0.25]))
+        p.set_best(12.5)
+    out = buf.getvalue()
+    for s in ("search (2 whales x 2 iterations)", "50%", "25%", "best fitness 12.5", "ETA"):
+        assert s in out, s
