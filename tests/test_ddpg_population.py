@@ -11,7 +11,7 @@ from ddpg_jax import checkpoint as ck
 from ddpg_jax.probe_envs import BanditEnv, RandomLengthEnv
 
 CFG = DDPGConfig(actor_hidden=(16, 16), critic_hidden=(32, 32), buffer_capacity=256,
-                 max_batch_size=32, warmup_steps=16, n_episodes=12, chunk_steps=50)
+                 max_batch_size=32, warmup_steps=16, n_episodes=12, chunk_steps=20)
 HP = HParams.create([1e-3, 3e-4, 2e-3], [1e-3, 2e-3, 5e-4], [0.9, 0.95, 0.8],
                     [0.01, 0.05, 0.002], [32, 8, 17])
 KEYS = jax.random.split(jax.random.PRNGKey(42), 3)
@@ -118,7 +118,7 @@ def test_episode_budget_finished_whales_wait(trainer, full):
     while not np.asarray(st.stats.finished).any():
         st = trainer.run_chunk(st)
     i = int(np.argmax(np.asarray(st.stats.finished)))
-    assert not trainer.is_done(st)
+    assert not trainer.is_done(st)  # (episode lengths 62, 81, 78 steps; chunks of 20)
     assert _leaves_equal(st.learner, full.learner, i, i)
     assert _leaves_equal(st.stats, full.stats, i, i)
 
