@@ -5,8 +5,12 @@
 - ``ray``: the iteration's whales are split into contiguous chunks; each chunk is one Ray
   task that trains its whales as one vmapped program on a worker. A whale gets the same key
   as under ``local`` (the population key split into one key per whale, exactly as
-  `ddpg_jax`'s trainer splits it) and the whales of a population never interact, so the
-  results are bitwise those of ``local`` on the CPU (tested). On the TORCS backend a task
+  `ddpg_jax`'s trainer splits it) and the whales of a population never interact. With one
+  chunk per iteration (``chunk_size`` = the population) the worker runs the very program of
+  ``local`` and the results are bitwise equal on the CPU (tested); smaller chunks are other
+  programs (XLA's CPU code depends on the population size: vectorised sums, FMA
+  contraction), equal per whale only up to float rounding, which training amplifies
+  (measured in docs/notes/issue-7.md). On the TORCS backend a task
   builds its own batched env on the worker, so its whales drive TORCS instances on the
   worker's node. The WOA state stays on the driver.
 
@@ -33,11 +37,9 @@ import numpy as np
 from woa_jax.config import ConfigError
 
 EXECUTORS = ("local", "ray")
-# XLA's CPU backend reduces the rows of an [N, B] array one way for N < 8 and another way for
-# N >= 8 (different summation order; tests/test_ray_chunking.py pins it). DDPG's losses are such
-# reductions over the minibatch, vmapped over whales, so a chunk is bitwise the whole
-# population only on the same side of this threshold; otherwise equal up to float rounding.
-XLA_CPU_ROW_BLOCK = 8
+# Bitwise equality with the local executor needs the same compiled program: XLA's CPU
+# codegen depends on the population size (vectorisation of row sums, FMA contraction), so a
+# chunk smaller than the population computes each whale equal only up to float rounding.
 RAY_INSTALL = 'pip install ".[ray]"'
 HP_ORDER = ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")
 
@@ -94,9 +96,8 @@ def balanced_chunk_size(n: int, workers: int) -> int:
 
 
 def bitwise_chunking(n: int, slices: list[slice]) -> bool:
-    """True when chunking n whales into `slices` keeps results bitwise (XLA CPU, see above)."""
-    big = n >= XLA_CPU_ROW_BLOCK
-    return all((s.stop - s.start >= XLA_CPU_ROW_BLOCK) == big for s in slices)
+    """True when chunking n whales into `slices` is bitwise the local executor (one chunk)."""
+    return len(slices) == 1 and slices[0].stop - slices[0].start == n
 
 
 def take(values: Mapping[str, Any], sl: slice) -> dict[str, np.ndarray]:
@@ -266,6 +267,14 @@ def import_ray() -> Any:
 def worker_env() -> dict[str, str]:
     """Environment variables the Ray workers need to compute what this process computes."""
     env = {}
+    try:
+        import jax
+
+        cache = jax.config.jax_compilation_cache_dir  # this process's (e.g. --compile-cache)
+        if cache:
+            env["WOA_JAX_COMPILE_CACHE"] = str(cache)
+    except (ImportError, AttributeError):
+        pass
     for k in ("XLA_FLAGS", "WOA_JAX_COMPILE_CACHE", "JAX_ENABLE_X64", "JAX_PLATFORMS",
               "WOA_TORCS_HOST_CALL"):
         if k in os.environ:
@@ -369,10 +378,10 @@ class RayExecutor:
         if not bitwise_chunking(n, slices) and not self._warned:
             self._warned = True
             exp.progress.message(
-                f"ray executor: chunks of {size} of {n} whales: results equal the local "
-                "executor's up to float rounding, not bitwise (XLA CPU sums rows differently "
-                f"below {XLA_CPU_ROW_BLOCK}); use --ray-chunk-size {XLA_CPU_ROW_BLOCK} or more "
-                "for bitwise equality")
+                f"ray executor: {len(slices)} chunks of <= {size} of {n} whales: each whale "
+                "equals its local-executor result up to float rounding, not bitwise (XLA's "
+                "CPU code depends on the population size); --ray-chunk-size "
+                f"{n} (one task per iteration) is bitwise")
         keys = whale_keys(key, n)
         cfg_dict = exp.cfg.to_dict()
         max_batch = exp._search_max_batch()

@@ -289,14 +289,19 @@ class Experiment:
       engine: trainers/evaluators (default: ddpg_jax on cfg's backends).
       progress: a RunProgress (default: built from cfg.progress).
       command: the command line, for the report.
+      executor: where the search's trainings run (`woa_jax.executors`; default local: one
+        vmapped program per iteration in this process).
     """
 
     def __init__(self, cfg: ExperimentConfig, run_dir: str | os.PathLike | None = None,
                  engine: Engine | None = None, progress: RunProgress | None = None,
-                 command: str = ""):
+                 command: str = "", executor: Any = None):
+        from woa_jax.executors import LocalExecutor
+
         self.cfg = cfg
         self.run_dir = Path(run_dir or cfg.run_dir or default_run_dir(cfg))
         self.engine = engine or Engine(cfg)
+        self.executor = executor or LocalExecutor()
         self.space = _space(cfg)
         b = cfgmod.budget(cfg)
         self.progress = progress or RunProgress(b["trainings"], enabled=cfg.progress)
@@ -375,6 +380,10 @@ class Experiment:
     # ---- stage 1: the WOA search --------------------------------------------------------
     def fitness(self, key: Any, values: dict[str, np.ndarray]) -> np.ndarray:
         """Host fitness for `optimize`: train the whales, return accumulated rewards [N]."""
+        return self.executor.fitness(self, key, values)
+
+    def train_whales(self, key: Any, values: dict[str, np.ndarray]) -> np.ndarray:
+        """The local executor's fitness: the whales as one vmapped program in this process."""
         n = int(np.asarray(values[HP_NAMES[0]]).shape[0])
         trainer = self.engine.trainer(n, self._search_max_batch())
         eid = eval_id(key, values)
@@ -467,6 +476,7 @@ class Experiment:
                 final = self.final(search)
         finally:
             self.engine.close()
+            self.executor.close()
         result = {
             "command": self.command or "python -m woa_jax.run",
             "config": self.cfg.to_dict(),
@@ -599,6 +609,8 @@ def records_from_results(iteration: int, eid: str, values: dict[str, Any],
             "episode_critic_loss": curve("episode_critic_loss"),
             "episode_actor_loss": curve("episode_actor_loss"),
         })
+        if "retries" in res:  # the Ray executor: reruns of the whale's task
+            recs[-1]["retries"] = int(res["retries"][i])
     return recs
 
 

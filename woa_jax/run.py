@@ -41,6 +41,11 @@ resume:
   uninterrupted run; options that change results must match the stored config (the
   differing keys are named). Ctrl-C stops cleanly after the current chunk, with a checkpoint.
 
+cluster (Ray, optional: pip install ".[ray]"):
+  --executor ray runs each WOA iteration's whales as Ray tasks (chunks of whales, one
+  vmapped program each); --ray-address auto joins the cluster of `ray start`. Pass the same
+  executor options again with --resume. See README.md, "Run on a cluster".
+
 outputs (RUN_DIR): report.md, table5.md/.csv, table6.md/.csv, fig4_train_reward.png,
   fig5_train_steps.png, fig7_validation.png, convergence.png, whale_positions.png,
   whales.json/.csv, result.json, config.toml, plus checkpoints (woa/, evals/, final/).
@@ -113,7 +118,25 @@ def build_parser() -> argparse.ArgumentParser:
                         "most of the compile time; results are unchanged")
     p.add_argument("--no-progress", dest="progress", action="store_const", const=False,
                    default=None, help="no live progress display (log lines only)")
+    add_executor_args(p)
     return p
+
+
+def add_executor_args(p: argparse.ArgumentParser) -> None:
+    """--executor and the Ray options (they do not change results)."""
+    from woa_jax.executors import EXECUTORS
+
+    p.add_argument("--executor", choices=EXECUTORS, default="local",
+                   help="where the search's trainings run: local (one vmapped program per "
+                        "iteration, default) | ray (chunks of whales as Ray tasks)")
+    p.add_argument("--ray-address", metavar="auto|HOST:PORT", default=None,
+                   help="Ray cluster to join (default: start a local Ray on this machine)")
+    p.add_argument("--ray-chunk-size", type=int, metavar="N", default=0,
+                   help="whales per Ray task (default 0: one chunk per worker)")
+    p.add_argument("--ray-max-retries", type=int, metavar="N", default=3,
+                   help="reruns of a task whose worker died (default 3)")
+    p.add_argument("--ray-cpus-per-task", type=float, metavar="X", default=1.0,
+                   help="CPUs a Ray task reserves (default 1; TORCS: ~1 per whale of a chunk)")
 
 
 def _ddpg_overrides(items: list[str]) -> dict[str, Any]:
@@ -216,9 +239,14 @@ def main(argv: list[str] | None = None) -> int:
         cfg, resume = config_from_args(args)
         preflight(cfg)
         from woa_jax import experiment
+        from woa_jax.executors import make_executor
 
+        executor = make_executor(args.executor, address=args.ray_address,
+                                 chunk_size=args.ray_chunk_size,
+                                 max_retries=args.ray_max_retries,
+                                 cpus_per_task=args.ray_cpus_per_task)
         command = "python -m woa_jax.run " + shlex.join(argv)
-        exp = experiment.Experiment(cfg, command=command.strip())
+        exp = experiment.Experiment(cfg, command=command.strip(), executor=executor)
         if args.dry_run:
             print_budget(cfg, exp.run_dir)
             print(cfgmod.toml_text(cfg))

@@ -1,0 +1,76 @@
+"""`--executor ray` without Ray installed fails early with the install command (simulated by
+hiding the `ray` module); the executor options are checked. Needs no Ray."""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+
+from woa_jax import executors as X
+from woa_jax import run
+
+
+@pytest.fixture
+def no_ray(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+
+
+def test_make_executor_without_ray_names_the_install_command(no_ray):
+    with pytest.raises(X.ExecutorError) as e:
+        X.make_executor("ray")
+    msg = str(e.value)
+    assert 'pip install ".[ray]"' in msg and "option 'executor'" in msg
+    assert "--executor local" in msg
+
+
+def test_cli_executor_ray_without_ray_fails_before_training(no_ray, tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    rc = run.main(["--preset", "smoke", "--executor", "ray", "--run-dir", str(run_dir),
+                   "--no-calibrate", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert 'pip install ".[ray]"' in err, err
+    assert not run_dir.exists()  # nothing was started
+
+
+def test_local_executor_needs_no_ray(no_ray):
+    assert isinstance(X.make_executor("local"), X.LocalExecutor)
+
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(name="dask"), ["option 'executor'", "allowed: local, ray"]),
+])
+def test_bad_executor_name(kw, words):
+    with pytest.raises(X.ExecutorError) as e:
+        X.make_executor(**kw)
+    for w in words:
+        assert w in str(e.value)
+
+
+def test_chunk_slices_cover_every_whale_once():
+    for n in range(1, 10):
+        for size in range(1, n + 2):
+            sl = X.chunk_slices(n, size)
+            idx = [i for s in sl for i in range(s.start, s.stop)]
+            assert idx == list(range(n))
+            assert all(0 < s.stop - s.start <= size for s in sl)
+    assert X.balanced_chunk_size(8, 2) == 4 and X.balanced_chunk_size(3, 2) == 2
+    assert X.bitwise_chunking(4, X.chunk_slices(4, 4))
+    assert not X.bitwise_chunking(4, X.chunk_slices(4, 2))
+    with pytest.raises(X.ExecutorError, match="chunk_size"):
+        X.chunk_slices(4, 0)
+
+
+def test_whale_keys_are_the_trainers_keys():
+    import jax
+    import numpy as np
+
+    from ddpg_jax.train import _to_raw_keys
+
+    key = jax.random.fold_in(jax.random.key(3), 7)
+    k = X.whale_keys(key, 5)
+    assert k.shape == (5, 2) and k.dtype == np.uint32
+    np.testing.assert_array_equal(k, np.asarray(_to_raw_keys(key, 5)))
+    np.testing.assert_array_equal(X.whale_keys(k, 5), k)  # a batch is kept as is
+    assert len({tuple(r) for r in k.tolist()}) == 5
