@@ -95,6 +95,29 @@ def make_jax(n: int, k: int):
     return call
 
 
+def jax_small_matmul(reps: int = 200):
+    """reps chained f32 [64, 600] x [600, 600] matmuls (the update's typical layer) in one jit."""
+    w = jax.random.normal(jax.random.PRNGKey(1), (600, 600), jnp.float32) * 0.04
+    x = jax.random.normal(jax.random.PRNGKey(2), (BATCH, 600), jnp.float32)
+    f = jax.jit(lambda x0: jax.lax.fori_loop(0, reps, lambda i, h: h @ w, x0))
+    f(x).block_until_ready()
+    return lambda: f(x).block_until_ready()
+
+
+def torch_small_matmul(reps: int = 200):
+    """reps chained f32 [64, 600] x [600, 600] torch matmuls."""
+    import torch
+    w, x = torch.randn(600, 600) * 0.04, torch.randn(BATCH, 600)
+
+    def run():
+        h = x
+        for _ in range(reps):
+            h = h @ w
+        return h
+    run()
+    return run
+
+
 def jax_matmul(size: int):
     """A jitted f32 matmul of size^3 (returns a blocking call)."""
     a = jax.random.normal(jax.random.PRNGKey(0), (size, size), jnp.float32)
@@ -209,6 +232,17 @@ def main() -> None:
     roof = {"jax_gflops": mm_fl / statistics.median(tj) / 1e9,
             "torch_gflops": mm_fl / statistics.median(tt) / 1e9}
     roof["gflops"] = max(roof["jax_gflops"], roof["torch_gflops"])
+    reps, sm_fl = 200, 2 * BATCH * 600 * 600
+    sj_, st_ = jax_small_matmul(reps), torch_small_matmul(reps)
+    tsj, tst = [], []
+    for _ in range(repeats):
+        tsj += _timeit(sj_, 1)
+        tst += _timeit(st_, 1)
+    roof["small_64x600x600_jax_gflops"] = reps * sm_fl / statistics.median(tsj) / 1e9
+    roof["small_64x600x600_torch_gflops"] = reps * sm_fl / statistics.median(tst) / 1e9
+    print(f"f32 matmul 64x600x600 (the update's layer shape): JAX "
+          f"{roof['small_64x600x600_jax_gflops']:.1f}, PyTorch "
+          f"{roof['small_64x600x600_torch_gflops']:.1f} GFLOP/s")
     print(f"f32 matmul {mm}^3 roofline: JAX {roof['jax_gflops']:.1f}, "
           f"PyTorch {roof['torch_gflops']:.1f} GFLOP/s -> {roof['gflops']:.1f}")
     print(f"FLOPs per agent-update (matmul, analytic): {flops / 1e6:.1f} MFLOP")
