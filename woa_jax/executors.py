@@ -9,8 +9,9 @@
   chunk per iteration (``chunk_size`` = the population) the worker runs the very program of
   ``local`` and the results are bitwise equal on the CPU (tested); smaller chunks are other
   programs (XLA's CPU code depends on the population size: vectorised sums, FMA
-  contraction), equal per whale only up to float rounding, which training amplifies
-  (measured in docs/notes/issue-7.md). On the TORCS backend a task
+  contraction): they start equal up to float rounding, but training amplifies it into a
+  different, equally valid training (docs/notes/issue-7.md). A given chunk size is itself
+  reproducible (bitwise from run to run, and after retries and resumes). On the TORCS backend a task
   builds its own batched env on the worker, so its whales drive TORCS instances on the
   worker's node. The WOA state stays on the driver.
 
@@ -378,10 +379,11 @@ class RayExecutor:
         if not bitwise_chunking(n, slices) and not self._warned:
             self._warned = True
             exp.progress.message(
-                f"ray executor: {len(slices)} chunks of <= {size} of {n} whales: each whale "
-                "equals its local-executor result up to float rounding, not bitwise (XLA's "
-                "CPU code depends on the population size); --ray-chunk-size "
-                f"{n} (one task per iteration) is bitwise")
+                f"ray executor: {len(slices)} chunks of <= {size} of {n} whales: reproducible "
+                "for this chunk size, but not bitwise the local executor (XLA's CPU code "
+                "depends on the population size; training amplifies the rounding); "
+                f"--ray-chunk-size {n} (one task per iteration) is bitwise local; keep the "
+                "chunk size on --resume")
         keys = whale_keys(key, n)
         cfg_dict = exp.cfg.to_dict()
         max_batch = exp._search_max_batch()
