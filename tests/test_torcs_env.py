@@ -9,24 +9,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from torcs_bridge import host_call, paths
+from tests.torcs_support import robot_installed, torcs_marks  # noqa: F401
+from torcs_bridge import host_call
 from torcs_bridge.batch_env import TorcsBatchEnv
 from torcs_bridge.launcher import RaceConfig
 from torcs_bridge.pool import EpisodeRules, TorcsPool
 
-pytestmark = [
-    pytest.mark.torcs,
-    pytest.mark.skipif(
-        not paths.TORCS_BIN.exists(), reason=f"TORCS not installed ({paths.TORCS_BIN} missing)"
-    ),
-    pytest.mark.timeout(240),
-]
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _robot_installed():
-    if not paths.installed():
-        pytest.fail("TORCS is installed but the robot is not: run python -m torcs_bridge.install")
+pytestmark = torcs_marks(240)
 
 
 def axis_policy(obs: jax.Array) -> jax.Array:

@@ -3,26 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from sim_track import obs as sobs
-from torcs_bridge import paths, protocol, scripted
+from tests.torcs_support import robot_installed, torcs_marks  # noqa: F401
+from torcs_bridge import protocol, scripted
 from torcs_bridge.client import ScrClient
 from torcs_bridge.launcher import RaceConfig, TorcsProcess
 
-pytestmark = [
-    pytest.mark.torcs,
-    pytest.mark.skipif(
-        not paths.TORCS_BIN.exists(), reason=f"TORCS not installed ({paths.TORCS_BIN} missing)"
-    ),
-    pytest.mark.timeout(120),
-]
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _robot_installed():
-    if not paths.installed():
-        pytest.fail("TORCS is installed but the robot is not: run python -m torcs_bridge.install")
+pytestmark = torcs_marks(120)
 
 
 def test_handshake_and_first_message():

@@ -6,23 +6,9 @@ import json
 import subprocess
 import sys
 
-import pytest
+from tests.torcs_support import robot_installed, torcs_marks  # noqa: F401
 
-from torcs_bridge import paths
-
-pytestmark = [
-    pytest.mark.torcs,
-    pytest.mark.skipif(
-        not paths.TORCS_BIN.exists(), reason=f"TORCS not installed ({paths.TORCS_BIN} missing)"
-    ),
-    pytest.mark.timeout(600),
-]
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _robot_installed():
-    if not paths.installed():
-        pytest.fail("TORCS is installed but the robot is not: run python -m torcs_bridge.install")
+pytestmark = torcs_marks(600)
 
 
 def test_smoke_preset_on_real_torcs(tmp_path):

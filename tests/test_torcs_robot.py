@@ -9,23 +9,12 @@ import time
 import pytest
 
 from tests.test_torcs_protocol import VALID_ACTIONS, fuzz_corpus, python_verdict
-from torcs_bridge import paths, protocol
+from tests.torcs_support import robot_installed, torcs_marks  # noqa: F401
+from torcs_bridge import protocol
 from torcs_bridge.client import ScrClient
 from torcs_bridge.launcher import RaceConfig, TorcsProcess
 
-pytestmark = [
-    pytest.mark.torcs,
-    pytest.mark.skipif(
-        not paths.TORCS_BIN.exists(), reason=f"TORCS not installed ({paths.TORCS_BIN} missing)"
-    ),
-    pytest.mark.timeout(180),
-]
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _robot_installed():
-    if not paths.installed():
-        pytest.fail("TORCS is installed but the robot is not: run python -m torcs_bridge.install")
+pytestmark = torcs_marks(180)
 
 
 def _start(**kw) -> tuple[TorcsProcess, ScrClient]:

@@ -20,22 +20,10 @@ import pytest
 
 from sim_track import obs as sobs
 from sim_track.env import SimTrackEnv
-from torcs_bridge import paths
+from tests.torcs_support import robot_installed, torcs_marks  # noqa: F401
 from torcs_bridge.pool import EpisodeRules, TorcsPool, raw_obs
 
-pytestmark = [
-    pytest.mark.torcs,
-    pytest.mark.skipif(
-        not paths.TORCS_BIN.exists(), reason=f"TORCS not installed ({paths.TORCS_BIN} missing)"
-    ),
-    pytest.mark.timeout(120),
-]
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _robot_installed():
-    if not paths.installed():
-        pytest.fail("TORCS is installed but the robot is not: run python -m torcs_bridge.install")
+pytestmark = torcs_marks(120)
 
 
 @pytest.fixture(scope="module")
