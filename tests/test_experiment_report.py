@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from woa_jax import experiment, plots, report
+from woa_jax import experiment, plots, report, stats
 from woa_jax import space as sp
 
 
@@ -97,8 +97,34 @@ def test_write_report_files(result, tmp_path):
     assert wcsv[4]["fitness"] == "-inf" and wcsv[8]["batch_size"] == "96"
     text = (tmp_path / "report.md").read_text()
     assert "| optimised | 8 |" in text and "python -m woa_jax.run --preset smoke" in text
-    assert "is higher" in text  # optimised mean 100 vs reference 50 in this synthetic result
+    # optimised mean 100 vs reference 50 in this synthetic result, 2 seeds each
+    assert "The mean of optimised is higher than that of reference" in text
+    assert "With 2 vs 2 training seeds no result could be significant" in text
+    assert "No significance test is made" not in text
     assert "search-range problem" not in text
+
+
+def test_report_statistics_agree_with_stats_compare(result, tmp_path):
+    report.write_report(tmp_path, result)
+    per_seed = {w: [float(np.mean(r["validation"]["episode_reward"]))
+                    for r in result["final"][w]["runs"]] for w in report.SETS}
+    want = stats.compare("optimised", per_seed["optimised"], "reference",
+                         per_seed["reference"], unit="training seed")
+    got = json.loads((tmp_path / "stats.json").read_text())
+    for w in report.SETS:
+        assert got["per_seed"][w] == pytest.approx(per_seed[w])
+    assert got["sentence"] == want["sentence"] == report.verdict(result)
+    assert got["test"]["p_value"] == pytest.approx(want["test"]["p_value"])
+    assert got["a"]["mean"] == pytest.approx(np.mean(per_seed["optimised"]))
+    assert (got["a"]["lo"], got["a"]["hi"]) == pytest.approx((want["a"]["lo"], want["a"]["hi"]))
+    text = (tmp_path / "report.md").read_text()
+    section = text.split("## Optimised vs reference: statistics\n", 1)[1].split("\n## ", 1)[0]
+    assert want["sentence"] in section
+    b = want["b"]
+    row = (f"| reference | 2 | {report.fmt(b['mean'])} | "
+           f"[{report.fmt(b['lo'])}, {report.fmt(b['hi'])}] | "
+           + ", ".join(report.fmt(v) for v in per_seed["reference"]) + " |")
+    assert row in section
 
 
 def test_at_bound_warning_in_report(result, tmp_path):

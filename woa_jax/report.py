@@ -1,5 +1,6 @@
 """The run directory's tables and report: paper Tables 5 and 6 (Markdown + CSV), whale
-records (JSON + CSV) and `report.md`, all computed from the run's `result.json` dict."""
+records (JSON + CSV), the optimised-vs-reference statistics (`stats.json`) and `report.md`,
+all computed from the run's `result.json` dict."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from woa_jax import stats
 
 HP_NAMES = ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")
 HP_LABELS = {
@@ -143,20 +146,49 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON-serialisable: {type(o)}")
 
 
+def seed_scores(result: dict[str, Any], which: str) -> np.ndarray:
+    """One validation score per training seed: the mean total reward of its greedy episodes."""
+    runs = result["final"][which]["runs"]
+    return np.array([np.mean(np.asarray(r["validation"]["episode_reward"], float))
+                     for r in runs])
+
+
+def statistics(result: dict[str, Any]) -> dict[str, Any]:
+    """Optimised vs reference over the training seeds (`stats.compare`) and the seed scores."""
+    opt, ref = seed_scores(result, "optimised"), seed_scores(result, "reference")
+    r = stats.compare("optimised", opt, "reference", ref, unit="training seed")
+    return r | {
+        "score": "mean total reward of a training seed's greedy validation episodes",
+        "per_seed": {"optimised": opt.tolist(), "reference": ref.tolist()},
+        "seeds": {w: [run.get("seed") for run in result["final"][w]["runs"]] for w in SETS},
+    }
+
+
 def verdict(result: dict[str, Any]) -> str:
-    """A plain sentence: did the optimised set beat the reference on validation reward?"""
-    opt = validation_arrays(result, "optimised")["episode_reward"]
-    ref = validation_arrays(result, "reference")["episode_reward"]
-    n_seeds = len(result["final"]["optimised"]["runs"])
-    better = opt.mean() > ref.mean()
-    word = "higher" if better else "not higher"
-    return (
-        f"On the validation track the WOA-optimised hyperparameters reached a mean total reward "
-        f"of {fmt(float(opt.mean()))} per episode against {fmt(float(ref.mean()))} for the "
-        f"reference set ({len(opt)} vs {len(ref)} greedy episodes over {n_seeds} training "
-        f"seed(s)): the optimised set's mean is {word}. No significance test is made here; "
-        "with few seeds such a difference may well be noise."
+    """A plain sentence: is the optimised set's validation better than the reference's?"""
+    return statistics(result)["sentence"]
+
+
+def stats_markdown(result: dict[str, Any], st: dict[str, Any]) -> str:
+    """The report's statistics section: sentence, table of the two sets, how it was computed."""
+    header = ["set", "n seeds", "mean", "95 % CI", "per-seed values"]
+    rows = [[g["name"], g["n"], g["mean"], f"[{fmt(g['lo'])}, {fmt(g['hi'])}]",
+             ", ".join(fmt(v) for v in st["per_seed"][g["name"]])]
+            for g in (st["a"], st["b"])]
+    cfg = result["config"]
+    note = (
+        "Unit: the training seed. A seed's score is the mean total reward of its "
+        f"{cfg.get('val_episodes', '?')} greedy validation episodes on "
+        f"{cfg.get('val_track', '?')} (the episodes of one trained policy are not independent "
+        f"samples, so they are averaged, not pooled). CI: {st['a']['method']} of the mean; "
+        f"test: {st['test']['test']} ({st['test']['method']}). "
     )
+    if min(st["a"]["n"], st["b"]["n"]) < 10:
+        note += ("With fewer than about 10 seeds the percentile bootstrap interval covers the "
+                 "true mean less often than 95 % (for 3 values it is their range, 75 % for a "
+                 "symmetric distribution).")
+    return "\n".join(["## Optimised vs reference: statistics", "", st["sentence"], "",
+                      markdown_table(header, rows), note, ""])
 
 
 def at_bound_warning(result: dict[str, Any]) -> str:
@@ -190,11 +222,15 @@ def write_report(out_dir: Path, result: dict[str, Any]) -> None:
     write_table(out_dir, "table5", h5, r5)
     write_table(out_dir, "table6", h6, r6)
     write_records(out_dir, result["records"])
-    (out_dir / "report.md").write_text(report_markdown(result, h5, r5, h6, r6))
+    st = statistics(result)
+    (out_dir / "stats.json").write_text(json.dumps(st, indent=1, default=_json_default))
+    (out_dir / "report.md").write_text(report_markdown(result, h5, r5, h6, r6, st))
 
 
-def report_markdown(result: dict[str, Any], h5, r5, h6, r6) -> str:
-    """The text of report.md."""
+def report_markdown(result: dict[str, Any], h5, r5, h6, r6,
+                    st: dict[str, Any] | None = None) -> str:
+    """The text of report.md (`st`: the statistics, computed here when not given)."""
+    st = statistics(result) if st is None else st
     cfg = result["config"]
     s = result["search"]
     t = result.get("timing", {})
@@ -225,14 +261,13 @@ def report_markdown(result: dict[str, Any], h5, r5, h6, r6) -> str:
         "",
         "## Result",
         "",
-        verdict(result),
-        "",
         f"Best fitness of the search (accumulated training reward): {fmt(s['best_fitness'])}.",
         "",
     ]
     warn = at_bound_warning(result)
     if warn:
         lines += [warn, ""]
+    lines += [stats_markdown(result, st)]
     lines += ["## Table 5: reference vs optimised hyperparameters", "", markdown_table(h5, r5)]
     lines += ["## Table 6: validation over all runs (mean gain = mean reward per step)", "",
               markdown_table(h6, r6)]
@@ -242,6 +277,7 @@ def report_markdown(result: dict[str, Any], h5, r5, h6, r6) -> str:
               "- `config.toml`: the resolved configuration (rerun with `--config`)",
               "- `table5.md/.csv`, `table6.md/.csv`: the tables above",
               "- `whales.json` (with learning curves) and `whales.csv`: every whale's record",
+              "- `stats.json`: the statistics of optimised vs reference above",
               "- `result.json`: everything this report is made from",
               ""]
     lines += ["## Seeds", ""] + [f"- {k}: {v}" for k, v in result.get("seeds", {}).items()]
