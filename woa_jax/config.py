@@ -49,6 +49,7 @@ class ExperimentConfig:
     train_track: str = "aalborg"
     val_track: str = "alpine-1"
     space: str = "wide"
+    optimizer: str = "woa"
     n_whales: int = 8
     n_iterations: int = 10
     episodes: int = 2000
@@ -97,7 +98,10 @@ HELP = {
     "val_track": "validation track (paper: alpine-1); a shipped name or a track XML path",
     "space": "search space: wide (default: holds the reference and the paper's optimum) | "
     "paper (Table 2 exactly)",
-    "n_whales": "WOA population size (paper: 8)",
+    "optimizer": "woa (default, the paper) | random | pso (evosax) | tpe (Optuna): the search, "
+    "with the same budget (n_whales trainings per iteration, n_iterations iterations); pso and "
+    'tpe need pip install ".[hpo]"',
+    "n_whales": "WOA population size (paper: 8); the trainings per iteration of any optimizer",
     "n_iterations": "WOA iterations (paper: 10)",
     "episodes": "training episodes per whale (paper: 2000)",
     "max_steps": "maximum steps of a training episode (paper: 100000)",
@@ -301,6 +305,9 @@ def validate(cfg: ExperimentConfig) -> None:
     if cfg.validate_backend:
         _choice("validate_backend", cfg.validate_backend, BACKENDS)
     _choice("space", cfg.space, SPACES)
+    from woa_jax.optimizers import OPTIMIZERS  # imports jax: only when validating
+
+    _choice("optimizer", cfg.optimizer, OPTIMIZERS)
     _choice("noise", cfg.noise, NOISES)
     if cfg.random_start and cfg.backend != "jaxsim":
         raise ConfigError("option 'random_start': only with backend jaxsim; allowed: false "

@@ -419,13 +419,13 @@ class Experiment:
             return read_json(path)
         from woa_jax.optimize import optimize
 
-        self.progress.phase(f"search ({self.cfg.n_whales} whales x "
+        self.progress.phase(f"search ({self.cfg.optimizer}: {self.cfg.n_whales} trainings x "
                             f"{self.cfg.n_iterations} iterations)")
         result = optimize(
             self.fitness, self.space, n_whales=self.cfg.n_whales,
             n_iterations=self.cfg.n_iterations, seed=self.cfg.seed, maximize=True,
             backend="host", fitness_with_key=True, run_dir=str(self.run_dir / "woa"),
-            on_iteration=self.on_iteration)
+            on_iteration=self.on_iteration, optimizer=self.cfg.optimizer)
         summary = search_summary(result, self.all_records(), self.space)
         atomic_write_json(path, summary)
         return summary

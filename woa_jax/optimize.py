@@ -22,6 +22,7 @@ import numpy as np
 from flax import serialization, struct
 
 from woa_jax import checkpoint, woa
+from woa_jax.optimizers import OPTIMIZERS, iteration_keys, make_optimizer, score, seed_keys
 from woa_jax.space import SearchSpace
 
 BACKENDS = ("auto", "jax", "host")
@@ -40,18 +41,6 @@ class Trace:
     fitness: jax.Array  # f32[T, N] their fitness as returned (NaN kept)
     leader_position: jax.Array  # f32[T, D] leader after the iteration
     leader_score: jax.Array  # f32[T] its score (minimised; +inf: none yet)
-
-
-def iteration_keys(loop_key: jax.Array, t) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """(ask_key, tell_key, fitness_key) of iteration t, derived from the loop key only."""
-    k = jax.random.split(jax.random.fold_in(loop_key, t), 3)
-    return k[0], k[1], k[2]
-
-
-def seed_keys(seed: int) -> tuple[jax.Array, jax.Array]:
-    """(init_key, loop_key) of a run with this seed."""
-    k = jax.random.split(jax.random.PRNGKey(seed))
-    return k[0], k[1]
 
 
 def make_step(box_fitness: Callable, params: woa.WOAParams, *, fitness_with_key: bool = False):
@@ -133,14 +122,16 @@ class Result:
     at_bound: dict[str, bool]  # name -> best value within 1 % of a bound (encoded box)
     warning: str | None
     backend: str
-    state: woa.WOAState = field(repr=False)
+    state: woa.WOAState | None = field(repr=False)  # None for the other optimizers
     settings: dict = field(repr=False, default_factory=dict)
+    optimizer: str = "woa"
 
     def summary(self) -> str:
         """A short printable report."""
         vals = ", ".join(f"{k}={_fmt(v)}" for k, v in self.best.items())
         lines = [
-            f"WOA best fitness {self.best_fitness:.6g} after {self.n_iterations} iterations "
+            f"{self.optimizer.upper()} best fitness {self.best_fitness:.6g} after "
+            f"{self.n_iterations} iterations "
             f"({self.n_evaluations} evaluations, {self.backend} backend)",
             f"best: {vals}",
         ]
@@ -153,8 +144,11 @@ def _fmt(v: Any) -> str:
     return str(v) if isinstance(v, int) else f"{v:.4g}"
 
 
-def _settings(space, n_whales, n_iterations, seed, maximize, variant, fitness_with_key) -> dict:
+def _settings(space, n_whales, n_iterations, seed, maximize, variant, fitness_with_key,
+              optimizer="woa") -> dict:
+    other = {} if optimizer == "woa" else {"optimizer": optimizer}  # WOA run dirs unchanged
     return {
+        **other,
         "format": 1,
         "space": space.describe(),
         "n_whales": n_whales,
@@ -237,8 +231,9 @@ def optimize(
     fitness_with_key: bool = False,
     run_dir: str | Path | None = None,
     on_iteration: Callable | None = None,
+    optimizer: str = "woa",
 ) -> Result:
-    """Run the Whale Optimization Algorithm over `space` and return the best point.
+    """Run the Whale Optimization Algorithm (or a baseline) over `space`; the best point.
 
     The algorithm is `woa_jax.woa` (variant "reference" by default: the authors' code, one
     scalar A, C, l, p per whale; paper Eq. 1-8; "per_dimension" reads A, C per dimension).
@@ -268,6 +263,10 @@ def optimize(
         on_iteration: `on_iteration(t, values, fitness, state)`, called after iteration t's
             evaluation and tell, before its checkpoint is written (so after a kill it may be
             called again for the same t on resume: write idempotently).
+        optimizer: "woa" (default) or a baseline with the same budget (N points per
+            iteration, T iterations): "random", "pso" (evosax), "tpe" (Optuna); see
+            `woa_jax.optimizers`. The baselines run on the host path (`backend` "auto" or
+            "host") and resume by replaying their saved iterations.
 
     Returns:
         `Result` with the best decoded values, best fitness, history, evaluation count and
@@ -280,6 +279,11 @@ def optimize(
         raise ValueError(f"space must be a SearchSpace, got {type(space).__name__}")
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if optimizer not in OPTIMIZERS:
+        raise ValueError(f"optimizer must be one of {list(OPTIMIZERS)}, got {optimizer!r}")
+    if optimizer != "woa" and backend == "jax":
+        raise ValueError(f"optimizer {optimizer!r} runs on the host: backend must be 'host' "
+                         "or 'auto', got 'jax'")
     if not isinstance(seed, int | np.integer) or isinstance(seed, bool):
         raise ValueError(f"seed must be an integer, got {seed!r}")
     params = woa.make_params(
@@ -291,7 +295,10 @@ def optimize(
         maximize=maximize,
     )
     settings = _settings(space, n_whales, n_iterations, int(seed), maximize, variant,
-                         fitness_with_key)
+                         fitness_with_key, optimizer)
+    if optimizer != "woa":
+        return _optimize_other(optimizer, fitness_fn, space, params, settings, int(seed),
+                               fitness_with_key, run_dir, on_iteration)
     box_fitness = _box_fitness(fitness_fn, space, fitness_with_key)
     if backend == "auto":
         backend = "jax" if _traces_in_jax(box_fitness, params, fitness_with_key) else "host"
@@ -347,6 +354,49 @@ def _loop(fitness_fn, box_fitness, space, params, state, loop_key, backend, with
     return out
 
 
+def _optimize_other(name, fitness_fn, space, params, settings, seed, with_key, run_dir,
+                    on_iteration) -> Result:
+    """A baseline's host loop; on resume its saved iterations are replayed, not evaluated."""
+    n, t_max = params.n_whales, params.n_iterations
+    opt = make_optimizer(name, n_dims=space.n_dims, n_whales=n, n_iterations=t_max, seed=seed,
+                         maximize=params.maximize)
+    saved = None
+    if run_dir is not None:
+        checkpoint.check_or_write_settings(Path(run_dir), settings)
+        saved = checkpoint.load(Path(run_dir))
+    done = saved["history"]["fitness"].shape[0] if saved else 0
+    loop_key = seed_keys(seed)[1]
+    decode = jax.jit(space.decode)
+    rec = _Recorder()
+    leader_pos = np.full(space.n_dims, 0.5, np.float32)
+    leader_score = np.float32(np.inf)
+    for t in range(t_max):
+        x = np.asarray(opt.ask(t), np.float32)
+        if t < done:
+            f = np.asarray(saved["history"]["fitness"][t])
+            if not np.array_equal(x, np.asarray(saved["history"]["positions"][t])):
+                raise RuntimeError(f"resume of {name} in {run_dir}: iteration {t} asked other "
+                                   "points than saved (is the optimizer's library version "
+                                   "the same?)")
+        else:
+            values = _to_numpy(decode(x), space.names)
+            fit_key = iteration_keys(loop_key, t)[2]
+            f = fitness_fn(fit_key, values) if with_key else fitness_fn(values)
+            f = np.asarray(_check_fitness(f, n))
+        opt.tell(t, x, f)
+        s = score(f, params.maximize).astype(np.float32)
+        if s.min() < leader_score:  # the best ever, strict improvement (as WOA's leader)
+            leader_pos, leader_score = x[int(np.argmin(s))].copy(), s.min()
+        rec.add(Trace(x, f, leader_pos, leader_score))
+        if t >= done:
+            if on_iteration is not None:
+                on_iteration(t, values, f, None)
+            if run_dir is not None:
+                checkpoint.save(Path(run_dir), {"optimizer": name, "iteration": t + 1},
+                                rec.arrays())
+    return _result(space, params, None, rec.arrays(), "host", settings, name)
+
+
 def _to_numpy(values: Mapping[str, Any], names=None) -> dict[str, np.ndarray]:
     """NumPy copies, in `names` order (jit returns dicts sorted by key)."""
     return {k: np.array(values[k]) for k in (names or values)}
@@ -360,11 +410,16 @@ def _check_fitness(f: Any, n: int) -> jax.Array:
     return jnp.asarray(arr.reshape(n))
 
 
-def _result(space, params, state, hist, backend, settings) -> Result:
+def _result(space, params, state, hist, backend, settings, optimizer="woa") -> Result:
     decode = jax.jit(space.decode)
-    best_pos = np.asarray(state.leader_position)
+    if state is not None:
+        best_pos = np.asarray(state.leader_position)
+        best_score, n_evals = state.leader_score, int(state.n_evaluations)
+    else:
+        best_pos, best_score = hist["leader_position"][-1], hist["leader_score"][-1]
+        n_evals = int(hist["fitness"].size)
     best = {k: v.item() for k, v in _to_numpy(decode(best_pos), space.names).items()}
-    best_fitness = float(woa.from_score(state.leader_score, params.maximize))
+    best_fitness = float(woa.from_score(jnp.asarray(best_score), params.maximize))
     leader_fit = np.asarray(woa.from_score(jnp.asarray(hist["leader_score"]), params.maximize))
     history = History(
         positions=hist["positions"],
@@ -386,13 +441,14 @@ def _result(space, params, state, hist, backend, settings) -> Result:
         best_fitness=best_fitness,
         best_position=best_pos,
         history=history,
-        n_evaluations=int(state.n_evaluations),
+        n_evaluations=n_evals,
         n_iterations=params.n_iterations,
         at_bound=flags,
         warning=msg,
         backend=backend,
         state=state,
         settings=settings,
+        optimizer=optimizer,
     )
 
 

@@ -1,0 +1,217 @@
+"""WOA and its baselines behind one host ask/tell interface over the unit box.
+
+Every optimiser asks N points of the encoded box [0, 1]^D per iteration for T iterations,
+so each makes exactly N * T fitness evaluations: budgets are equal by construction.
+
+- ``woa``: `woa_jax.woa` with `optimize`'s keys (the same run as `optimize(...)`).
+- ``random``: uniform points in the box, N per iteration.
+- ``pso``: evosax's `PSO` (Kennedy & Eberhart; evosax's default coefficients), asked
+  points clipped to the box before they are evaluated and told.
+- ``tpe``: Optuna's `TPESampler` through `study.ask` / `study.tell`, N trials asked per
+  iteration (``constant_liar`` so that a batch spreads out).
+
+Paired seeds: for a given seed every optimiser's iteration 0 is WOA's initial population
+(uniform in the box; TPE gets it as enqueued trials), so runs of different optimisers with
+the same seed share iteration 0 and the fitness keys of `optimize`, and differ only by how
+they search. NaN and inf fitness count as the worst value for every optimiser.
+
+evosax and Optuna are optional (``pip install ".[hpo]"``), imported only when chosen.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from woa_jax import woa
+
+OPTIMIZERS = ("woa", "random", "pso", "tpe")
+HPO_INSTALL = 'pip install ".[hpo]"'
+
+
+class BoxOptimizer(Protocol):
+    """N points of the unit box per iteration; told their fitness in the caller's sign."""
+
+    name: str
+
+    def ask(self, t: int) -> np.ndarray:
+        """Points f32[N, D] in [0, 1] to evaluate at iteration t (t = 0, 1, ... in order)."""
+        ...
+
+    def tell(self, t: int, x: np.ndarray, fitness: np.ndarray) -> None:
+        """Fitness [N] of the points `ask(t)` returned."""
+        ...
+
+
+def seed_keys(seed: int) -> tuple[jax.Array, jax.Array]:
+    """(init_key, loop_key) of a run with this seed."""
+    k = jax.random.split(jax.random.PRNGKey(seed))
+    return k[0], k[1]
+
+
+def iteration_keys(loop_key: jax.Array, t) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(ask_key, tell_key, fitness_key) of iteration t, derived from the loop key only."""
+    k = jax.random.split(jax.random.fold_in(loop_key, t), 3)
+    return k[0], k[1], k[2]
+
+
+def initial_population(seed: int, n: int, d: int) -> np.ndarray:
+    """WOA's initial population for this seed (f32[n, d], uniform in the box)."""
+    params = woa.make_params(np.zeros(d), np.ones(d), n_whales=n, n_iterations=1)
+    return np.asarray(woa.init(seed_keys(seed)[0], params).positions)
+
+
+def worst_as_nan(fitness: np.ndarray) -> np.ndarray:
+    """f64 copy of the fitness with inf mapped to NaN (one marker of a failed evaluation)."""
+    f = np.asarray(fitness, np.float64).copy()
+    f[~np.isfinite(f)] = np.nan
+    return f
+
+
+def score(fitness: np.ndarray, maximize: bool) -> np.ndarray:
+    """Minimised score: -fitness when maximising, +inf for NaN or inf fitness."""
+    f = worst_as_nan(fitness)
+    s = -f if maximize else f
+    return np.where(np.isnan(s), np.inf, s)
+
+
+class WOA:
+    """`woa_jax.woa` (reference variant by default) with `optimize`'s keys."""
+
+    name = "woa"
+
+    def __init__(self, n_dims: int, n_whales: int, n_iterations: int, seed: int,
+                 maximize: bool = True, variant: str = "reference"):
+        self.params = woa.make_params(np.zeros(n_dims), np.ones(n_dims), n_whales=n_whales,
+                                      n_iterations=n_iterations, variant=variant,
+                                      maximize=maximize)
+        init_key, self.loop_key = seed_keys(seed)
+        self.state = woa.init(init_key, self.params)
+        self._ask, self._tell = jax.jit(woa.ask), jax.jit(woa.tell)
+
+    def ask(self, t: int) -> np.ndarray:
+        ask_key, _, _ = iteration_keys(self.loop_key, t)
+        x, self.state = self._ask(ask_key, self.state, self.params)
+        return np.asarray(x)
+
+    def tell(self, t: int, x: np.ndarray, fitness: np.ndarray) -> None:
+        _, tell_key, _ = iteration_keys(self.loop_key, t)
+        f = jnp.asarray(np.asarray(fitness, np.float32))
+        self.state = self._tell(tell_key, jnp.asarray(x), f, self.state, self.params)
+
+
+class RandomSearch:
+    """Uniform points in the box, N per iteration (iteration 0: WOA's initial population)."""
+
+    name = "random"
+
+    def __init__(self, n_dims: int, n_whales: int, n_iterations: int, seed: int,
+                 maximize: bool = True):
+        self.n, self.d, self.seed = n_whales, n_dims, seed
+        self.loop_key = seed_keys(seed)[1]
+
+    def ask(self, t: int) -> np.ndarray:
+        if t == 0:
+            return initial_population(self.seed, self.n, self.d)
+        ask_key, _, _ = iteration_keys(self.loop_key, t)
+        return np.asarray(jax.random.uniform(ask_key, (self.n, self.d), jnp.float32))
+
+    def tell(self, t: int, x: np.ndarray, fitness: np.ndarray) -> None:
+        del t, x, fitness  # memoryless
+
+
+class PSO:
+    """evosax's PSO on the box (minimising the score); asked points clipped to [0, 1]."""
+
+    name = "pso"
+
+    def __init__(self, n_dims: int, n_whales: int, n_iterations: int, seed: int,
+                 maximize: bool = True):
+        evosax_pso = _import("evosax.algorithms", "PSO")
+        self.pso = evosax_pso(population_size=n_whales, solution=jnp.zeros(n_dims))
+        self.params = self.pso.default_params
+        self.n, self.d, self.seed, self.maximize = n_whales, n_dims, seed, maximize
+        self.loop_key = seed_keys(seed)[1]
+        self.state = None
+
+    def ask(self, t: int) -> np.ndarray:
+        if t == 0:
+            return initial_population(self.seed, self.n, self.d)
+        ask_key, _, _ = iteration_keys(self.loop_key, t)
+        x, self.state = self.pso.ask(ask_key, self.state, self.params)
+        return np.clip(np.asarray(x, np.float32), 0.0, 1.0)
+
+    def tell(self, t: int, x: np.ndarray, fitness: np.ndarray) -> None:
+        ask_key, tell_key, _ = iteration_keys(self.loop_key, t)
+        s = jnp.asarray(score(fitness, self.maximize), jnp.float32)
+        xj = jnp.asarray(x, jnp.float32)
+        if t == 0:
+            self.state = self.pso.init(ask_key, xj, s, self.params)
+        else:
+            self.state, _ = self.pso.tell(tell_key, xj, s, self.state, self.params)
+
+
+class TPE:
+    """Optuna's TPE over the box: N trials asked per iteration, the first N enqueued."""
+
+    name = "tpe"
+
+    def __init__(self, n_dims: int, n_whales: int, n_iterations: int, seed: int,
+                 maximize: bool = True):
+        optuna = _import("optuna")
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        self.optuna = optuna
+        # startup = iteration 0 (the shared initial population); TPE from iteration 1 on
+        sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=n_whales,
+                                             constant_liar=True)
+        self.study = optuna.create_study(sampler=sampler,
+                                         direction="maximize" if maximize else "minimize")
+        self.dists = {f"x{j}": optuna.distributions.FloatDistribution(0.0, 1.0)
+                      for j in range(n_dims)}
+        for row in initial_population(seed, n_whales, n_dims):
+            self.study.enqueue_trial({f"x{j}": float(v) for j, v in enumerate(row)})
+        self.n = n_whales
+        self._trials: list = []
+
+    def ask(self, t: int) -> np.ndarray:
+        self._trials = [self.study.ask(self.dists) for _ in range(self.n)]
+        return np.asarray([[tr.params[k] for k in self.dists] for tr in self._trials],
+                          np.float32)
+
+    def tell(self, t: int, x: np.ndarray, fitness: np.ndarray) -> None:
+        failed = self.optuna.trial.TrialState.FAIL
+        for tr, f in zip(self._trials, worst_as_nan(fitness), strict=True):
+            if np.isnan(f):
+                self.study.tell(tr, state=failed)
+            else:
+                self.study.tell(tr, float(f))
+
+
+def _import(module: str, attr: str | None = None):
+    import importlib
+
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as err:
+        raise ImportError(f"this optimizer needs {module.split('.')[0]} ({err}); install it "
+                          f"with {HPO_INSTALL}") from err
+    return getattr(mod, attr) if attr else mod
+
+
+def make_optimizer(name: str, *, n_dims: int, n_whales: int, n_iterations: int, seed: int,
+                   maximize: bool = True, variant: str = "reference") -> BoxOptimizer:
+    """The optimiser `name` (one of OPTIMIZERS) over the unit box [0, 1]^n_dims.
+
+    Raises:
+        ValueError: an unknown name (the message lists the allowed ones).
+        ImportError: evosax or Optuna missing for pso or tpe (the message says how to install).
+    """
+    if name not in OPTIMIZERS:
+        raise ValueError(f"optimizer must be one of {list(OPTIMIZERS)}, got {name!r}")
+    if name == "woa":
+        return WOA(n_dims, n_whales, n_iterations, seed, maximize, variant)
+    cls = {"random": RandomSearch, "pso": PSO, "tpe": TPE}[name]
+    return cls(n_dims, n_whales, n_iterations, seed, maximize)
