@@ -29,7 +29,19 @@ def test_ties_in_tiny_groups_are_tested_exactly():
     assert sst.mannwhitneyu([1, 1, 1], [2, 2, 2], method="asymptotic").pvalue < 0.05
     t = stats.rank_test([1.0, 1.0, 1.0], [2.0, 2.0, 2.0])
     assert t["p_value"] == pytest.approx(0.1) and t["prob_greater"] == 0.0
-    assert "20 partitions" in t["method"]
+    assert "20 splits" in t["method"]
+
+
+@pytest.mark.parametrize("a, b", [([1.0, 1.0, 2.0], [2.0, 3.0, 3.0, 1.0]),
+                                  ([0.0, 0.0], [0.0, 1.0, 1.0]), ([5.0, 5.0], [5.0, 5.0])])
+def test_tied_exact_p_matches_scipy_permutation(a, b):
+    want = sst.mannwhitneyu(a, b, method=sst.PermutationMethod(n_resamples=10_000)).pvalue
+    assert stats.rank_test(a, b)["p_value"] == pytest.approx(want)
+
+
+def test_one_vs_one_tie():  # the smoke preset's single seed per set, both scoring the same
+    t = stats.rank_test([3.0], [3.0])
+    assert (t["p_value"], t["prob_greater"], t["statistic"]) == (1.0, 0.5, 0.5)
 
 
 def test_prob_greater_is_u_over_pairs():

@@ -8,6 +8,7 @@ time), so read it as a description of the spread, not a guarantee.
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Any
 
@@ -16,7 +17,7 @@ from scipy import stats as sst
 
 # Total bootstrap draws (resamples x values) held in memory at once.
 _BLOCK = 2_000_000
-# Largest number of group partitions enumerated for an exact permutation test with ties.
+# Largest number of splits of the pooled values enumerated for an exact permutation test with ties.
 _MAX_PARTITIONS = 10_000
 
 
@@ -79,18 +80,19 @@ def n_needed(alpha: float = 0.05) -> int:
     return n
 
 
-def _method(a: np.ndarray, b: np.ndarray) -> tuple[Any, str]:
-    """The scipy method for mannwhitneyu and its name for the report."""
-    ties = len(np.unique(np.concatenate([a, b]))) < len(a) + len(b)
-    if not ties and max(len(a), len(b)) <= 8:
-        return "exact", "exact"
-    partitions = math.comb(len(a) + len(b), len(a))
-    if ties and partitions <= _MAX_PARTITIONS:
-        # The normal approximation is far off for tiny tied samples (3 vs 3 can reach
-        # p < 0.05); enumerating every partition is exact given the ties.
-        return (sst.PermutationMethod(n_resamples=_MAX_PARTITIONS),
-                f"exact over all {partitions} partitions, with ties")
-    return "asymptotic", "normal approximation"
+def _u(ranks: np.ndarray, n_a: int) -> np.ndarray:
+    """Mann-Whitney U of the first group from its (mid)ranks, over the last axis."""
+    return ranks.sum(axis=-1) - n_a * (n_a + 1) / 2
+
+
+def _permutation_p(a: np.ndarray, b: np.ndarray) -> float:
+    """Exact two-sided p of U, enumerating every split of the pooled values (ties allowed)."""
+    ranks = sst.rankdata(np.concatenate([a, b]))
+    u_obs = _u(ranks[: len(a)], len(a))
+    idx = np.array(list(itertools.combinations(range(len(ranks)), len(a))))
+    u = _u(ranks[idx], len(a))
+    eps = 1e-9 * max(1.0, abs(u_obs))
+    return min(1.0, 2 * min(np.mean(u >= u_obs - eps), np.mean(u <= u_obs + eps)))
 
 
 def rank_test(a: Any, b: Any) -> dict[str, Any]:
@@ -103,10 +105,21 @@ def rank_test(a: Any, b: Any) -> dict[str, Any]:
     if not len(a) or not len(b):
         return out | {"statistic": math.nan, "p_value": math.nan,
                       "method": "not run: an empty group"}
-    method, name = _method(a, b)
-    res = sst.mannwhitneyu(a, b, alternative="two-sided", method=method)
+    ties = len(np.unique(np.concatenate([a, b]))) < len(a) + len(b)
+    partitions = math.comb(len(a) + len(b), len(a))
+    if not ties and max(len(a), len(b)) <= 8:
+        res = sst.mannwhitneyu(a, b, alternative="two-sided", method="exact")
+        return out | {"statistic": float(res.statistic), "p_value": float(res.pvalue),
+                      "method": "exact"}
+    if ties and partitions <= _MAX_PARTITIONS:
+        # The normal approximation is far off for tiny tied samples (3 vs 3 can reach
+        # p < 0.05), so every split is enumerated: exact given the ties.
+        return out | {"statistic": prob_greater(a, b) * len(a) * len(b),
+                      "p_value": _permutation_p(a, b),
+                      "method": f"exact over all {partitions} splits, with ties"}
+    res = sst.mannwhitneyu(a, b, alternative="two-sided", method="asymptotic")
     return out | {"statistic": float(res.statistic), "p_value": float(min(1.0, res.pvalue)),
-                  "method": name}
+                  "method": "normal approximation"}
 
 
 def _num(v: float) -> str:
