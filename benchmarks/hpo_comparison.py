@@ -187,8 +187,8 @@ def _ci(d: dict) -> str:
 
 def markdown(summary: dict[str, Any], optimizers: list[str], n_seeds: int) -> str:
     """The result table."""
-    lines = [f"| optimizer | final best fitness, mean [95% CI] | p vs WOA | "
-             f"validation reward, mean [95% CI] | p vs WOA | own overhead s (median) |",
+    lines = ["| optimizer | final best fitness, mean [95% CI] | p vs WOA | "
+             "validation reward, mean [95% CI] | p vs WOA | own overhead s (median) |",
              "|---|---|---|---|---|---|"]
     for o in optimizers:
         r = summary[o]
@@ -299,7 +299,8 @@ def main(argv: list[str] | None = None) -> int:
     exp.engine.close()
     summary = summarise(runs, ref_val, optimizers, seeds)
     table = markdown(summary, optimizers, n_seeds)
-    out = Path(args.out) if args.out else OUT / f"hpo_comparison{'_quick' if args.quick else ''}.json"
+    default_out = OUT / f"hpo_comparison{'_quick' if args.quick else ''}.json"
+    out = Path(args.out) if args.out else default_out
     plot_path = out.with_suffix(".png")
     plot(summary, optimizers, plot_path)
     command = "python -m benchmarks.hpo_comparison " + " ".join(argv or sys.argv[1:])
