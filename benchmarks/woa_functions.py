@@ -64,7 +64,14 @@ def run_jax_function(name: str, n_seeds: int, n_whales: int, n_iter: int, repeat
     params = woa.make_params(tf.lower, tf.upper, n_whales=n_whales, n_iterations=n_iter,
                              dtype=dtype)
     run = make_run(lambda key, x: tf(x, key), params, fitness_with_key=True)
-    sweep = jax.jit(jax.vmap(run))
+
+    def sweep_fn(keys):
+        # keep the final state and the convergence curve (leader score per iteration), as
+        # mealpy keeps its global best per epoch; XLA drops the unused per-iteration positions
+        state, trace = jax.vmap(run)(keys)
+        return state, trace.leader_score
+
+    sweep = jax.jit(sweep_fn)
     keys = jax.random.split(jax.random.PRNGKey(0), n_seeds)
     t0 = time.perf_counter()
     compiled = sweep.lower(keys).compile()

@@ -198,3 +198,20 @@ def test_engine_passes_random_start_per_purpose():
     eng._env(eng.val_env_factory, cfg.val_track, cfg.val_max_steps, 2, "validate")
     assert calls == [("aalborg", H, 2, "train", {}),
                      ("alpine-1", H, 2, "validate", {"random_start": True})]
+
+
+@pytest.mark.parametrize("name", ["random", "pso", "tpe"])
+def test_pipeline_with_each_baseline_optimizer(full_run, tmp_path, name):
+    """--optimizer: the same budget, iteration 0 shared with WOA's run, stop and resume."""
+    _, woa_result, _ = full_run
+    cfg = _cfg(optimizer=name, n_iterations=3)
+    ref, _ = _run(cfg, tmp_path / "ref")
+    recs = ref["records"]
+    assert len(recs) == 2 * 3 and ref["search"]["n_evaluations"] == 6
+    first = [r["hparams"] for r in recs if r["iteration"] == 0]
+    assert first == [r["hparams"] for r in woa_result["records"] if r["iteration"] == 0]
+    assert "# " + name.upper() + "-tuned DDPG" in (tmp_path / "ref" / "report.md").read_text()
+    res, _ = _run(cfg, tmp_path / "cut", stop_after=9)  # stopped inside iteration 1 or 2
+    assert res is None
+    res, _ = _run(cfg, tmp_path / "cut", resume=True)
+    assert json.dumps(_comparable(res)) == json.dumps(_comparable(ref))

@@ -91,6 +91,7 @@ def fig7(result: dict[str, Any], out_dir: Path) -> None:
 def convergence(result: dict[str, Any], out_dir: Path) -> None:
     """WOA convergence: best-so-far fitness, and each iteration's whales' fitness."""
     its = result["search"]["iterations"]
+    name = result["config"].get("optimizer", "woa").upper()
     fig, ax = plt.subplots(figsize=(7, 4))
     for it in its:
         f = np.asarray(it["fitness"], float)
@@ -99,12 +100,12 @@ def convergence(result: dict[str, Any], out_dir: Path) -> None:
     x = [it["iteration"] for it in its]
     ax.plot(x, [it["best_so_far"] for it in its], "o-", color="tab:red", label="best so far")
     ax.scatter([], [], s=14, color="gray", label="whales of the iteration")
-    ax.set_xlabel("WOA iteration (0 = initial population)")
+    ax.set_xlabel(f"{name} iteration (0 = initial population)")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("fitness (accumulated training reward)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title("WOA convergence")
+    ax.set_title(f"{name} convergence")
     _save(fig, out_dir / "convergence.png")
 
 

@@ -239,7 +239,8 @@ def report_markdown(result: dict[str, Any], h5, r5, h6, r6,
            f"{cfg['max_steps']} steps)" if cfg.get("total_steps")
            else f"{cfg['episodes']} episodes of at most {cfg['max_steps']} steps per training")
     lines = [
-        f"# WOA-tuned DDPG: run report ({cfg['preset']} preset)",
+        f"# {cfg.get('optimizer', 'woa').upper()}-tuned DDPG: run report ({cfg['preset']} "
+        "preset)",
         "",
         f"Command: `{result.get('command', 'python -m woa_jax.run')}`",
         "",
