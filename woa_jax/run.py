@@ -101,6 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
             kw["choices"] = cfgmod.SPACES
         elif f == "noise":
             kw["choices"] = cfgmod.NOISES
+        elif f == "optimizer":
+            from woa_jax.optimizers import OPTIMIZERS
+
+            kw["choices"] = OPTIMIZERS
         elif isinstance(default, bool):
             kw.update(action="store_const", const=True)
         elif isinstance(default, int):
