@@ -28,7 +28,7 @@ from sim_track import obs as sobs
 from torcs_bridge import paths
 from torcs_bridge.host_call import default_mode, host_call
 from torcs_bridge.launcher import RaceConfig
-from torcs_bridge.pool import SCALARS, EpisodeRules, TorcsPool, raw_obs
+from torcs_bridge.pool import PACKED_WIDTH, EpisodeRules, TorcsPool, raw_obs, unpack
 
 
 @struct.dataclass
@@ -98,14 +98,14 @@ class TorcsBatchEnv:
     # ---- host functions (called by io_callback, in order) ----------------------------------
     def _host_reset(self, track: str, rules: EpisodeRules) -> np.ndarray:
         self.calls["reset"] += 1
-        return raw_obs(self.pool.reset(track, rules))
+        return self.pool.reset(track, rules)[:, : self.obs_dim].astype(np.float32)
 
     def _host_step(self, track: str, rules: EpisodeRules, actions: np.ndarray) -> np.ndarray:
         self.calls["step"] += 1
         if self.pool.track != track or self.pool.rules != rules:
             raise RuntimeError(f"TorcsBatchEnv.step with params for {track!r} after a reset "
                                f"for {self.pool.track!r}: call reset with the same params")
-        # one f32 array [N, 2*29 + len(SCALARS)]: a single host-to-device transfer
+        # one f32 array [N, PACKED_WIDTH]: a single host-to-device transfer
         return self.pool.step_packed(actions)
 
     # ---- the env API -----------------------------------------------------------------------
@@ -113,11 +113,12 @@ class TorcsBatchEnv:
         """Start N episodes on params.track: (obs f32[N, 29], state)."""
         self._check_n(keys, "reset")
         n = self.n
-        obs = host_call(
+        core = host_call(
             functools.partial(self._host_reset, params.track, params.rules()),
             jax.ShapeDtypeStruct((n, self.obs_dim), jnp.float32),
             mode=self.host_call_mode,
         )
+        obs = raw_obs(core, jnp)  # scaled as step's observations are, bit for bit
         z = jnp.zeros((n,), jnp.int32)
         return obs, TorcsState(t=z, no_progress=z, distance=jnp.zeros((n,), jnp.float32))
 
@@ -126,25 +127,20 @@ class TorcsBatchEnv:
     ) -> tuple[jax.Array, TorcsState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
         """Step the N cars with auto-reset; see ddpg_jax.env_api and the module docstring."""
         self._check_n(keys, "step")
-        n, d = self.n, self.obs_dim
         packed = host_call(
             functools.partial(self._host_step, params.track, params.rules()),
-            jax.ShapeDtypeStruct((n, 2 * d + len(SCALARS)), jnp.float32),
+            jax.ShapeDtypeStruct((self.n, PACKED_WIDTH), jnp.float32),
             jnp.asarray(actions, jnp.float32),
             mode=self.host_call_mode,
         )
-        col = {k: packed[:, 2 * d + j] for j, k in enumerate(SCALARS)}
-        as_bool = lambda k: col[k] > 0.5  # noqa: E731
-        obs, terminated, truncated = packed[:, :d], as_bool("terminated"), as_bool("truncated")
-        info = {"terminal_obs": packed[:, d:2 * d], "distance": col["distance"],
-                "distance_raced": col["distance_raced"]}
-        info.update({k: as_bool(k) for k in ("off_track", "backwards", "no_progress", "fault",
-                                             "invalid")})
-        done = terminated | truncated
-        new_state = TorcsState(t=col["t"].astype(jnp.int32),
-                               no_progress=col["no_progress_count"].astype(jnp.int32),
-                               distance=jnp.where(done, 0.0, info["distance_raced"]))
-        return obs, new_state, col["reward"], terminated, truncated, info
+        out = unpack(packed, jnp)
+        info = {k: out[k] for k in ("terminal_obs", "distance", "distance_raced", "off_track",
+                                    "backwards", "no_progress", "fault", "invalid")}
+        done = out["terminated"] | out["truncated"]
+        new_state = TorcsState(t=out["t"], no_progress=out["no_progress_count"],
+                               distance=jnp.where(done, 0.0, out["distance_raced"]))
+        return (out["obs"], new_state, out["reward"], out["terminated"], out["truncated"],
+                info)
 
     def close(self) -> None:
         """End all TORCS processes of this env."""

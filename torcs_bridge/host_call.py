@@ -10,10 +10,12 @@ through the program so calls are never dropped, repeated or reordered):
   ``io_callback_impl`` turning the operands into device arrays (``jax.device_put``) before
   calling ``fn``.
 - ``"direct"`` (default when available): a primitive with io_callback's own effect
-  (``OrderedIOEffect``) lowered by the same ``emit_python_callback`` that io_callback's
-  lowering uses, but passing XLA's NumPy operands straight to ``fn``: ~10 us per call. It
-  uses JAX internals (``jax._src.callback``); if they are missing or changed, importing this
-  module falls back to ``"io_callback"`` (``DIRECT_AVAILABLE`` says which). Select with
+  (``OrderedIOEffect``) that passes XLA's NumPy operands straight to ``fn``. On CPU it is
+  lowered to the same FFI python-callback custom call as ``emit_python_callback`` (which
+  io_callback uses) with a thinner Python wrapper (~2.5 us per call here, against ~6 us
+  through emit_python_callback); other platforms use ``emit_python_callback`` itself. It
+  uses JAX internals (``jax._src``); if they are missing or changed, importing this module
+  falls back to ``"io_callback"`` (``DIRECT_AVAILABLE`` says which). Select with
   ``WOA_TORCS_HOST_CALL=io_callback|direct``.
 """
 
@@ -34,14 +36,18 @@ MODES = ("direct", "io_callback")
 
 def _make_direct() -> Callable[..., Any] | None:
     try:
+        import dataclasses
+
         from jax._src import callback as jcb
         from jax._src import core as jcore
-        from jax._src import dispatch
+        from jax._src import dispatch, ffi
         from jax._src.interpreters import mlir
 
         effect = jcb._OrderedIOEffect
         emit = jcb.emit_python_callback
         token_set = mlir.TokenSet
+        build_ffi = ffi.build_ffi_lowering_function
+        abstract_token = jcore.abstract_token
     except (ImportError, AttributeError):
         return None
 
@@ -53,13 +59,38 @@ def _make_direct() -> Callable[..., Any] | None:
     def _abstract(*avals: Any, callback: Callable, result_avals: tuple) -> tuple:
         return result_avals, {effect}
 
-    def _lowering(ctx: Any, *args: Any, callback: Callable, result_avals: tuple) -> Any:
-        def _cb(*flat_args: np.ndarray) -> tuple[np.ndarray, ...]:
-            return (np.asarray(callback(*flat_args)),)
+    def _lower_cpu(ctx: Any, token: Any, args: list, callback: Callable, aval: Any) -> Any:
+        # emit_python_callback's CPU branch with a leaner Python wrapper: its per-call
+        # dtypes.canonicalize_value alone costs ~2 us; the shape and dtype are still checked
+        # (XLA copies the result's bytes into its buffer as they are)
+        shape, dtype = aval.shape, aval.dtype
 
+        def _cb(tok: Any, *flat_args: np.ndarray) -> tuple:
+            out = np.asarray(callback(*flat_args))
+            if out.shape != shape or out.dtype != dtype:
+                raise RuntimeError(f"host_call: {callback} returned {out.dtype}{list(out.shape)},"
+                                   f" expected {dtype}{list(shape)}")
+            return tok, out
+
+        ctx = dataclasses.replace(ctx, avals_in=[abstract_token, *ctx.avals_in],
+                                  avals_out=[abstract_token, *ctx.avals_out])
+        ctx.module_context.add_host_callback(_cb)
+        index = np.uint64(len(ctx.module_context.host_callbacks) - 1)
+        op = build_ffi("xla_ffi_python_cpu_callback", has_side_effect=True)(
+            ctx, token, *args, index=index)
+        token, *results = op.results
+        return results, token
+
+    def _lowering(ctx: Any, *args: Any, callback: Callable, result_avals: tuple) -> Any:
         token = ctx.tokens_in.get(effect)
-        result, token, _ = emit(ctx, _cb, token, list(args), ctx.avals_in, ctx.avals_out,
-                                has_side_effect=True, returns_token=True)
+        if tuple(ctx.module_context.platforms) == ("cpu",) and len(result_avals) == 1:
+            result, token = _lower_cpu(ctx, token, list(args), callback, result_avals[0])
+        else:
+            def _cb(*flat_args: np.ndarray) -> tuple[np.ndarray, ...]:
+                return (np.asarray(callback(*flat_args)),)
+
+            result, token, _ = emit(ctx, _cb, token, list(args), ctx.avals_in, ctx.avals_out,
+                                    has_side_effect=True, returns_token=True)
         ctx.set_tokens_out(ctx.tokens_in.update_tokens(token_set({effect: token})))
         return result
 

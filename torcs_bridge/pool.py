@@ -21,9 +21,10 @@ from __future__ import annotations
 
 import atexit
 import math
-import types
+import struct
 import weakref
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -34,15 +35,17 @@ from torcs_bridge.launcher import RaceConfig, Reaper, TorcsError, TorcsProcess
 
 DIST = protocol.CORE_DIST
 TIMEOUTS = protocol.CORE_TIMEOUTS
-# per-car values of a step, packed after obs and terminal_obs (see TorcsPool.step_packed)
-SCALARS = ("reward", "terminated", "truncated", "t", "no_progress_count", "distance",
-           "distance_raced", "off_track", "backwards", "no_progress", "fault", "invalid")
-BOOL_SCALARS = frozenset({"terminated", "truncated", "off_track", "backwards", "no_progress",
-                          "fault", "invalid"})
-_T_COL = 2 * sobs.OBS_DIM + SCALARS.index("t")
-_NP_COL = 2 * sobs.OBS_DIM + SCALARS.index("no_progress_count")
-# sim_track.obs.reward evaluated on Python floats (its xp argument: cos, sin, abs)
-_SCALAR_MATH = types.SimpleNamespace(cos=math.cos, sin=math.sin, abs=abs)
+CORE_LEN = protocol.CORE_LEN
+# step_packed's row per car: the raw core values of the next message (the next episode's
+# first where the car finished), those of the step's own message (terminal), then FLAGS
+FLAGS = ("terminated", "truncated", "t", "no_progress_count", "distance", "off_track",
+         "backwards", "no_progress", "fault", "invalid")
+BOOL_FLAGS = frozenset({"terminated", "truncated", "off_track", "backwards", "no_progress",
+                        "fault", "invalid"})
+PACKED_WIDTH = 2 * CORE_LEN + len(FLAGS)
+_ROW = struct.Struct(f"={PACKED_WIDTH}f")  # one row, packed straight into the f32 output
+_T_COL = 2 * CORE_LEN + FLAGS.index("t")
+_NP_COL = 2 * CORE_LEN + FLAGS.index("no_progress_count")
 
 
 @dataclass(frozen=True)
@@ -135,6 +138,7 @@ class TorcsPool:
         self.stats = PoolStats()
         self.track = self.race.track
         self.rules = EpisodeRules()
+        self._ready = False  # every slot has a live episode
         self._closed = False
         self._finalizer = weakref.finalize(self, TorcsPool._kill_all, self.slots, self.reaper)
         atexit.register(self._finalizer)
@@ -171,6 +175,7 @@ class TorcsPool:
 
     def _end_episode(self, i: int) -> None:
         """meta=1 to the slot's process; the reaper collects it when it exits."""
+        self._ready = False
         s = self.slots[i]
         if s.cli is not None:
             s.cli.end_episode()
@@ -202,6 +207,7 @@ class TorcsPool:
                     self._discard(i)
                     if attempt == self.max_retries:
                         raise TorcsError(f"slot {i}: cannot start an episode: {err}") from err
+        self._ready = all(s.cli is not None for s in self.slots)
 
     def _discard(self, i: int) -> None:
         s = self.slots[i]
@@ -261,35 +267,27 @@ class TorcsPool:
         return np.asarray([s.core for s in self.slots], dtype=np.float64)
 
     def step(self, actions: np.ndarray, auto_reset: bool = True) -> dict[str, np.ndarray]:
-        """One step of all N cars; returns the arrays of the env API (views of step_packed).
+        """One step of all N cars; returns the arrays of the env API (unpack of step_packed).
 
         With auto_reset a finished car starts its next episode at once (out["obs"] is its
         first observation); without, it stays ended until the next reset().
         """
-        packed = self.step_packed(actions, auto_reset)
-        d = sobs.OBS_DIM
-        out = {"obs": packed[:, :d], "terminal_obs": packed[:, d:2 * d]}
-        for j, k in enumerate(SCALARS):
-            col = packed[:, 2 * d + j]
-            out[k] = (col > 0.5) if k in BOOL_SCALARS else col
-        out["t"] = out["t"].astype(np.int32)
-        out["no_progress_count"] = out["no_progress_count"].astype(np.int32)
-        return out
+        return unpack(self.step_packed(actions, auto_reset))
 
     def step_packed(self, actions: np.ndarray, auto_reset: bool = True) -> np.ndarray:
-        """One step of all N cars: f32 [N, 2*29 + len(SCALARS)] = obs, terminal_obs, SCALARS.
+        """One step of all N cars: f32 [N, PACKED_WIDTH] rows (next core, core, FLAGS).
 
-        obs is the next episode's first observation where a car finished (auto_reset).
-        Per-car work is plain Python on floats (N is small; NumPy's per-call cost dominates).
+        ``unpack`` turns them into the env API's arrays (observations, reward). Per-car work
+        is plain Python on floats (N is small; NumPy's per-call cost would dominate); faults
+        are handled only where a receive fails.
         """
-        n, slots, r = self.n, self.slots, self.rules
-        acts = np.asarray(actions, dtype=np.float64).reshape(n, 3).tolist()
-        if any(s.cli is None for s in slots):
-            raise RuntimeError("TorcsPool.step before reset")
+        if not self._ready:
+            raise RuntimeError("TorcsPool.step before reset (or after a failed one)")
         if self.reaper.pending:
             self.reaper.reap()
-        prev = [s.core[DIST] for s in slots]
+        slots, r = self.slots, self.rules
         (lo_s, lo_a, lo_b), (hi_s, hi_a, hi_b) = _ACTION_LOW, _ACTION_HIGH
+        acts = np.asarray(actions).reshape(self.n, 3).tolist()
         for s, (steer, accel, brake) in zip(slots, acts, strict=True):
             # sim_track.obs.clip_action's bounds, on floats
             act = protocol.encode_action(min(max(steer, lo_s), hi_s),
@@ -298,47 +296,45 @@ class TorcsPool:
                                          scripted.gear_for(s.core[21]))
             s.history.append(act)
             s.cli.send(act)
-        cut = [False] * n
-        fault = [False] * n
+        out, done = np.empty((self.n, PACKED_WIDTH), np.float32), []
         for i, s in enumerate(slots):
+            prev, cut, fault = s.core[DIST], False, False
             try:
                 s.core = s.cli.recv_core()
             except EpisodeOver:
-                cut[i] = True  # TORCS ended the race itself: keep the last message
+                cut = True  # TORCS ended the race itself: keep the last message
             except (TorcsDied, TorcsTimeout, protocol.ProtocolError):
                 self.stats.faults_detected += 1
                 if self._recover(i) is None:
-                    cut[i] = fault[i] = True
+                    cut = fault = True
                     self.stats.episodes_cut += 1
-        rows, done = [], []
-        for i, s in enumerate(slots):
             c = s.core
-            angle, track_pos, speed_x = c[0], c[20], c[21]
-            cos_a = math.cos(angle)
-            s.no_progress = s.no_progress + 1 if speed_x * cos_a < r.min_progress_kmh else 0
+            cos_a = math.cos(c[0])
+            s.no_progress = s.no_progress + 1 if c[21] * cos_a < r.min_progress_kmh else 0
             s.t += 1
-            off, back = abs(track_pos) > 1.0, cos_a < 0.0
+            off, back = abs(c[20]) > 1.0, cos_a < 0.0
             stuck = r.no_progress_steps > 0 and s.no_progress >= r.no_progress_steps
             term = off or back or stuck
             invalid = c[TIMEOUTS] > self.max_timeouts
-            trunc = (s.t >= r.max_steps or cut[i] or invalid) and not term
-            rew = sobs.reward(speed_x, angle, track_pos, xp=_SCALAR_MATH)
-            terminal = _scaled(c)
-            rows.append(terminal + terminal + [rew, term, trunc, 0, 0, c[DIST] - prev[i],
-                                               c[DIST], off, back, stuck, fault[i], invalid])
-            done.append(term or trunc)
-            self.stats.invalid_episodes += invalid
-        idx = [i for i in range(n) if done[i]]
-        for i in idx:
+            trunc = (s.t >= r.max_steps or cut or invalid) and not term
+            _ROW.pack_into(out, i * _ROW.size, *c, *c, term, trunc, s.t, s.no_progress,
+                           c[DIST] - prev, off, back, stuck, fault, invalid)
+            if term or trunc:
+                done.append(i)
+                self.stats.invalid_episodes += invalid
+        if done:
+            self._finish(done, out, auto_reset)
+        return out
+
+    def _finish(self, done: list[int], out: np.ndarray, auto_reset: bool) -> None:
+        """End the finished cars' episodes; with auto_reset start the next ones into out."""
+        for i in done:
             self._end_episode(i)
-        if idx and auto_reset:
-            self._start_episodes(idx)
-            for i in idx:
-                rows[i][: sobs.OBS_DIM] = _scaled(slots[i].core)
-        for row, s in zip(rows, slots, strict=True):
-            row[_T_COL] = s.t
-            row[_NP_COL] = s.no_progress
-        return np.array(rows, dtype=np.float32)
+        if auto_reset:
+            self._start_episodes(done)
+            for i in done:
+                out[i, :CORE_LEN] = self.slots[i].core
+                out[i, _T_COL] = out[i, _NP_COL] = 0
 
     # ---- lifetime --------------------------------------------------------------------------
     def kill_slot(self, i: int) -> int:
@@ -352,7 +348,7 @@ class TorcsPool:
     def close(self) -> None:
         """End all processes (own process groups only) and free ports and scratch dirs."""
         if not self._closed:
-            self._closed = True
+            self._closed, self._ready = True, False
             self._finalizer()
 
     @staticmethod
@@ -380,19 +376,33 @@ def _build(core: np.ndarray) -> np.ndarray:
 
 
 OBS_SCALE = _obs_scale()
-_OBS_SCALE_LIST = OBS_SCALE.tolist()
+OBS_SCALE_F32 = OBS_SCALE.astype(np.float32)
 _ACTION_LOW = sobs.ACTION_LOW.astype(float).tolist()
 _ACTION_HIGH = sobs.ACTION_HIGH.astype(float).tolist()
 
 
-def _scaled(core: list[float]) -> list[float]:
-    """raw_obs of one core row, on Python floats (the first 29 values, times OBS_SCALE)."""
-    return [v * k for v, k in zip(core, _OBS_SCALE_LIST, strict=False)]
+def raw_obs(core: Any, xp: Any = np) -> Any:
+    """The 29-value observations (sim_track.obs.build_obs) of core rows [N, >= 29], f32.
 
-
-def raw_obs(core: np.ndarray) -> np.ndarray:
-    """The 29-value observations (sim_track.obs.build_obs) of core rows [N, CORE_LEN].
-
-    Computed as core[:, :29] * OBS_SCALE; tests check it equals build_obs.
+    Computed in f32 as core[:, :29] * OBS_SCALE, so NumPy and jax.numpy agree bit for bit;
+    tests check it equals build_obs.
     """
-    return (core[:, : sobs.OBS_DIM] * OBS_SCALE).astype(np.float32)
+    return xp.asarray(core[:, : sobs.OBS_DIM], dtype=xp.float32) * OBS_SCALE_F32
+
+
+def unpack(packed: Any, xp: Any = np) -> dict[str, Any]:
+    """The env API's arrays from step_packed's rows (NumPy, or jax.numpy inside a program).
+
+    obs / terminal_obs are raw_obs of the next / the step's own core values; the reward is
+    sim_track's, on the step's own message (f32, as the JAX car computes it).
+    """
+    core, term = packed[:, :CORE_LEN], packed[:, CORE_LEN:2 * CORE_LEN]
+    flags = packed[:, 2 * CORE_LEN:]
+    on = flags > 0.5
+    out = {k: on[:, j] if k in BOOL_FLAGS else flags[:, j] for j, k in enumerate(FLAGS)}
+    out["t"] = out["t"].astype(xp.int32)
+    out["no_progress_count"] = out["no_progress_count"].astype(xp.int32)
+    out["obs"], out["terminal_obs"] = raw_obs(core, xp), raw_obs(term, xp)
+    out["reward"] = sobs.reward(term[:, 21], term[:, 0], term[:, 20], xp=xp)
+    out["distance_raced"] = term[:, DIST]
+    return out
