@@ -277,15 +277,23 @@ def main(argv: list[str] | None = None) -> int:
     deterministic_cpu()
     from woa_jax import config as cfgmod
     from woa_jax import space as spacemod
-    from woa_jax.experiment import REFERENCE_HP, Experiment, enable_compile_cache, machine_info
+    from woa_jax.experiment import (
+        CONFIG_FILE,
+        REFERENCE_HP,
+        Experiment,
+        enable_compile_cache,
+        machine_info,
+        prepare_run_dir,
+    )
     from woa_jax.progress import RunProgress
 
     quick = {"n_whales": 4, "n_iterations": 3} if args.quick and not args.preset else {}
     cfg = cfgmod.resolve(preset, {"progress": not args.no_progress, **quick})
     seeds = list(range(n_seeds))
-    tag = "quick" if quick else preset
+    tag = f"{preset}-quick" if quick else preset
     work = Path(args.work_dir or f"runs/hpo_comparison-{tag}-{n_seeds}")
-    work.mkdir(parents=True, exist_ok=True)
+    # the cache is keyed by training keys and hyperparameters only: refuse another config
+    prepare_run_dir(work, cfg, resume=(work / CONFIG_FILE).exists())
     enable_compile_cache()
     n, t_max, o_n = cfg.n_whales, cfg.n_iterations, len(optimizers)
     total = n * n_seeds * (1 + (t_max - 1) * o_n) + (o_n + 1) * n_seeds

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from benchmarks import hpo_comparison
+from woa_jax.config import ConfigError
 
 
 @pytest.mark.slow
@@ -29,3 +30,15 @@ def test_quick_comparison(tmp_path):
         assert 0.0 <= p <= 1.0
     assert out.with_suffix(".png").stat().st_size > 0
     assert "| tpe |" in out.with_suffix(".md").read_text()
+    # a rerun resumes from the work dir's cache: the same runs, without training again
+    again = tmp_path / "again.json"
+    hpo_comparison.main(["--quick", "--no-progress", "--out", str(again),
+                         "--work-dir", str(tmp_path / "work")])
+    def results(runs):  # each run without its (timed) overhead
+        return [{k: v for k, v in x.items() if k != "overhead_s"} for x in runs]
+
+    assert results(json.loads(again.read_text())["runs"]) == results(r["runs"])
+    assert json.loads(again.read_text())["timing"] == r["timing"]  # no training time added
+    with pytest.raises(ConfigError, match="differs"):  # another budget, same cache: refused
+        hpo_comparison.main(["--quick", "--preset", "smoke", "--no-progress", "--out",
+                             str(again), "--work-dir", str(tmp_path / "work")])
