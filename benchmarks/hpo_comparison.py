@@ -122,7 +122,7 @@ def search(exp, space, optimizers: list[str], seeds: list[int]) -> dict[tuple, d
             r["opt"].tell(t, r["x"][-1], f)
             r["overhead_s"] += time.perf_counter() - t0
             r["fitness"].append(f)
-        best = max(float(np.nanmax(r["fitness"][-1])) for r in runs.values())
+        best = max(float(np.nanmax(np.stack(r["fitness"]))) for r in runs.values())
         exp.progress.set_best(best)
         exp.progress.message(f"iteration {t}: {len(lanes.keys)} trainings for {len(runs)} "
                              f"runs; best fitness so far {best:.4g}")
@@ -146,9 +146,16 @@ def validate(exp, runs: dict[tuple, dict], seeds: list[int], ref: dict[str, Any]
                for run, r in runs.items()}
     ref_lane = {s: lanes.add(final_key(s, exp.cfg.n_seeds), ref) for s in seeds}
     res, state, trainer = train_lanes(exp, lanes, "final", keep_state=True)
-    exp.progress.phase(f"validation of {len(lanes.keys)} agents")
-    val = exp.engine.evaluate(jax.random.fold_in(jax.random.key(0), 2), trainer, state)
-    score = np.asarray(val["episode_reward"], np.float64).mean(axis=1)
+    cache = exp.run_dir / "validation.json"  # per-lane mean episode reward, once validated
+    if cache.exists():
+        score = np.asarray(json.loads(cache.read_text()), np.float64)
+    else:
+        exp.progress.phase(f"validation of {len(lanes.keys)} agents")
+        t0 = time.monotonic()
+        val = exp.engine.evaluate(jax.random.fold_in(jax.random.key(0), 2), trainer, state)
+        score = np.asarray(val["episode_reward"], np.float64).mean(axis=1)
+        exp._add_time("validation", time.monotonic() - t0)
+        cache.write_text(json.dumps(score.tolist()))
     for run, r in runs.items():
         r["validation_reward"] = float(score[lane_of[run]])
         r["final_training_fitness"] = float(res["fitness"][lane_of[run]])
@@ -167,7 +174,7 @@ def summarise(runs: dict[tuple, dict], ref_val: dict[int, float], optimizers: li
         val = [runs[o, s]["validation_reward"] for s in seeds]
         row = {"best_fitness": {"per_seed": best, **stats.mean_ci(best)},
                "validation": {"per_seed": val, **stats.mean_ci(val)},
-               "vs_reference": stats.compare(o, val, "reference", ref),
+               "vs_reference": stats.compare(o, val, "reference", ref, unit="seed"),
                "overhead_s": {"per_seed": [runs[o, s]["overhead_s"] for s in seeds],
                               "median": statistics.median(runs[o, s]["overhead_s"]
                                                           for s in seeds)},
@@ -175,8 +182,9 @@ def summarise(runs: dict[tuple, dict], ref_val: dict[int, float], optimizers: li
         if o != "woa" and "woa" in optimizers:
             woa_best = [runs["woa", s]["best_fitness"] for s in seeds]
             woa_val = [runs["woa", s]["validation_reward"] for s in seeds]
-            row["woa_vs_this"] = {"best_fitness": stats.compare("woa", woa_best, o, best),
-                                  "validation": stats.compare("woa", woa_val, o, val)}
+            row["woa_vs_this"] = {
+                "best_fitness": stats.compare("woa", woa_best, o, best, unit="seed"),
+                "validation": stats.compare("woa", woa_val, o, val, unit="seed")}
         out[o] = row
     return out
 
@@ -299,11 +307,16 @@ def main(argv: list[str] | None = None) -> int:
     total = n * n_seeds * (1 + (t_max - 1) * o_n) + (o_n + 1) * n_seeds
     exp = Experiment(cfg, run_dir=work, progress=RunProgress(total, enabled=cfg.progress))
     space = spacemod.preset(cfg.space)
+    started = work / "started.json"  # the machine and commit that began the trainings
+    if not started.exists():
+        started.write_text(json.dumps({**machine_info(), "loadavg_start": os.getloadavg()},
+                                      indent=1) + "\n")
     t0 = time.monotonic()
     with exp.progress:
         runs = search(exp, space, optimizers, seeds)
         ref_val = validate(exp, runs, seeds, {k: REFERENCE_HP[k] for k in HP})
     wall = time.monotonic() - t0
+    train_s = sum(exp._timing.values())  # all sessions' training and validation time
     exp.engine.close()
     summary = summarise(runs, ref_val, optimizers, seeds)
     table = markdown(summary, optimizers, n_seeds)
@@ -314,8 +327,10 @@ def main(argv: list[str] | None = None) -> int:
     command = "python -m benchmarks.hpo_comparison " + " ".join(argv or sys.argv[1:])
     result = {"benchmark": "hpo_comparison", "command": command.strip(),
               "preset": preset, "config": cfg.to_dict(), "seeds": seeds,
-              "optimizers": optimizers, "wall_s": wall, "timing": exp._timing,
-              "machine": {**machine_info(), "loadavg_end": os.getloadavg()},
+              "optimizers": optimizers, "session_wall_s": wall, "timing": exp._timing,
+              "training_s": train_s,
+              "machine": json.loads(started.read_text()),
+              "machine_at_report": {**machine_info(), "loadavg_end": os.getloadavg()},
               "summary": summary, "markdown": table, "plot": plot_path.name,
               "runs": [{"optimizer": o, "seed": s, "best_values": r["best_values"],
                         "best_fitness": r["best_fitness"],
@@ -327,13 +342,14 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1, default=float) + "\n")
     out.with_suffix(".md").write_text(f"# HPO comparison\n\n`{result['command']}` "
-                                      f"({wall / 60:.1f} min)\n\n{table}\n")
+                                      f"({train_s / 60:.1f} min of training)\n\n{table}\n")
     print(table)
     for o in optimizers:
         if "woa_vs_this" in summary[o]:
             print(f"\nWOA vs {o} (validation): "
                   f"{summary[o]['woa_vs_this']['validation']['sentence']}")
-    print(f"\nwall time {wall / 60:.1f} min; wrote {out}, {plot_path}")
+    print(f"\ntraining {train_s / 60:.1f} min (this session {wall / 60:.1f} min); wrote {out}, "
+          f"{plot_path}")
     return 0
 
 
