@@ -221,6 +221,7 @@ def plot(summary: dict[str, Any], optimizers: list[str], path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
     for o in optimizers:
@@ -228,6 +229,7 @@ def plot(summary: dict[str, Any], optimizers: list[str], path: Path) -> None:
         t = np.arange(b.shape[1])
         (line,) = ax1.plot(t, b.mean(axis=0), marker="o", label=o)
         ax1.fill_between(t, b.min(axis=0), b.max(axis=0), alpha=0.15, color=line.get_color())
+    ax1.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax1.set_xlabel("iteration (0 = initial population, shared)")
     ax1.set_ylabel("best-so-far fitness (training reward)")
     ax1.set_title("Search: mean and min-max over seeds")
