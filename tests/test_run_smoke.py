@@ -179,13 +179,17 @@ def _comparable(d: Path) -> dict:
     return {k: r[k] for k in ("search", "records", "final")}
 
 
-def test_kill_and_resume_is_bitwise_equal(smoke, tmp_path):
-    a = smoke[0]
-    b = tmp_path / "b"
-    args = ["--preset", "smoke", "--no-calibrate", "--no-progress"]
+def test_kill_and_resume_is_bitwise_equal(tmp_path):
+    # longer trainings than the smoke preset's (40 episodes), so that with a warm compile
+    # cache on an idle machine a training still lasts long enough for the kills to land
+    args = ["--preset", "smoke", "--episodes", "40", "--no-calibrate", "--no-progress"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    ref = run_cli([*args, "--run-dir", str(a)])
+    assert ref.returncode == 0, ref.stderr[-3000:]
     # 1) SIGKILL in the search, once learning has started (3rd chunk checkpoint: past warm-up)
     p = _start([*args, "--run-dir", str(b)])
     killed_mid = _wait_for(p, _nth_checkpoint("evals/*/state.msgpack", b, 3))
+    assert killed_mid, "the run ended before the kill could land"
     os.killpg(p.pid, signal.SIGKILL)
     p.communicate()
     assert p.returncode == -signal.SIGKILL and not (b / "result.json").exists()
@@ -206,4 +210,4 @@ def test_kill_and_resume_is_bitwise_equal(smoke, tmp_path):
     assert (a / "final" / "actors.msgpack").read_bytes() == \
         (b / "final" / "actors.msgpack").read_bytes()
     assert not list(b.glob("evals/*/state.msgpack"))
-    assert killed_mid and stopped_mid, "a kill landed after its training had ended"
+    assert stopped_mid, "the SIGINT landed after the final training had ended"
