@@ -48,14 +48,15 @@ def final_key(seed: int, n_seeds: int) -> np.ndarray:
     """The pipeline's key of its first final-stage training for this seed (raw uint32[2])."""
     import jax
 
-    k = jax.random.split(jax.random.fold_in(jax.random.key(seed), 1), n_seeds)[0]
-    return np.asarray(jax.random.key_data(k))
+    from woa_jax.experiment import final_keys
+
+    return np.asarray(jax.random.key_data(final_keys(seed, n_seeds)[0]))
 
 
 def decode(space, x: np.ndarray) -> dict[str, np.ndarray]:
     """Decoded hyperparameters of box points [n, 5] (batch size as int32)."""
     v = space.decode(x)
-    return {n: np.asarray(v[n], np.int32 if n == "batch_size" else np.float32) for n in HP}
+    return {n: np.asarray(v[n]) for n in HP}
 
 
 class Lanes:

@@ -441,7 +441,7 @@ class Experiment:
         values = {n: np.asarray([best[n]] * s + [REFERENCE_HP[n]] * s,
                                 np.int32 if n == "batch_size" else np.float32)
                   for n in HP_NAMES}
-        seed_keys = jax.random.split(jax.random.fold_in(self.root_key, 1), s)
+        seed_keys = final_keys(self.cfg.seed, s)
         keys = jax.random.key_data(jax.numpy.concatenate([seed_keys, seed_keys]))
         # a population of the search's size reuses its compiled trainer (same padded batch)
         max_batch = (self._search_max_batch() if 2 * s == self.cfg.n_whales
@@ -539,6 +539,11 @@ def estimate(cfg: ExperimentConfig, cal: dict[str, float]) -> dict[str, float]:
     compile_s = 3 * cal["compile_s"]
     return {"search_s": search, "final_s": final, "validation_s": val, "compile_s": compile_s,
             "total_s": search + final + val + compile_s}
+
+
+def final_keys(seed: int, n_seeds: int) -> jax.Array:
+    """The keys of the final stage's n_seeds trainings of a run with this master seed."""
+    return jax.random.split(jax.random.fold_in(jax.random.key(seed), 1), n_seeds)
 
 
 def write_artefacts(run_dir: Path, result: dict[str, Any]) -> None:

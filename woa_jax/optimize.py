@@ -384,7 +384,7 @@ def _optimize_other(name, fitness_fn, space, params, settings, seed, with_key, r
             f = fitness_fn(fit_key, values) if with_key else fitness_fn(values)
             f = np.asarray(_check_fitness(f, n))
         opt.tell(t, x, f)
-        s = score(f, params.maximize).astype(np.float32)
+        s = score(f, params.maximize)
         if s.min() < leader_score:  # the best ever, strict improvement (as WOA's leader)
             leader_pos, leader_score = x[int(np.argmin(s))].copy(), s.min()
         rec.add(Trace(x, f, leader_pos, leader_score))

@@ -64,18 +64,9 @@ def initial_population(seed: int, n: int, d: int) -> np.ndarray:
     return np.asarray(woa.init(seed_keys(seed)[0], params).positions)
 
 
-def worst_as_nan(fitness: np.ndarray) -> np.ndarray:
-    """f64 copy of the fitness with inf mapped to NaN (one marker of a failed evaluation)."""
-    f = np.asarray(fitness, np.float64).copy()
-    f[~np.isfinite(f)] = np.nan
-    return f
-
-
 def score(fitness: np.ndarray, maximize: bool) -> np.ndarray:
-    """Minimised score: -fitness when maximising, +inf for NaN or inf fitness."""
-    f = worst_as_nan(fitness)
-    s = -f if maximize else f
-    return np.where(np.isnan(s), np.inf, s)
+    """`woa.to_score` as NumPy f32: -fitness when maximising, +inf for NaN or inf fitness."""
+    return np.asarray(woa.to_score(np.asarray(fitness, np.float32), maximize))
 
 
 class WOA:
@@ -146,7 +137,7 @@ class PSO:
 
     def tell(self, t: int, x: np.ndarray, fitness: np.ndarray) -> None:
         ask_key, tell_key, _ = iteration_keys(self.loop_key, t)
-        s = jnp.asarray(score(fitness, self.maximize), jnp.float32)
+        s = jnp.asarray(score(fitness, self.maximize))
         xj = jnp.asarray(x, jnp.float32)
         if t == 0:
             self.state = self.pso.init(ask_key, xj, s, self.params)
@@ -173,7 +164,7 @@ class TPE:
                       for j in range(n_dims)}
         for row in initial_population(seed, n_whales, n_dims):
             self.study.enqueue_trial({f"x{j}": float(v) for j, v in enumerate(row)})
-        self.n = n_whales
+        self.n, self.maximize = n_whales, maximize
         self._trials: list = []
 
     def ask(self, t: int) -> np.ndarray:
@@ -183,8 +174,8 @@ class TPE:
 
     def tell(self, t: int, x: np.ndarray, fitness: np.ndarray) -> None:
         failed = self.optuna.trial.TrialState.FAIL
-        for tr, f in zip(self._trials, worst_as_nan(fitness), strict=True):
-            if np.isnan(f):
+        for tr, f, s in zip(self._trials, fitness, score(fitness, self.maximize), strict=True):
+            if np.isinf(s):  # NaN or inf fitness
                 self.study.tell(tr, state=failed)
             else:
                 self.study.tell(tr, float(f))
