@@ -79,6 +79,13 @@ class DDPGConfig:
     Budget: set ``n_episodes`` (the paper's form: each whale trains that many episodes, each
     capped by the env's own ``max_steps``; whales that finish stop learning and wait) or
     ``total_steps`` (every whale runs exactly that many env steps), not both.
+
+    ``lane_group``: None trains the population as one vmapped batch of N lanes. An integer k
+    trains it as consecutive groups of k whales (the last group may be shorter), each group
+    one vmapped batch of k lanes inside the same jitted program. XLA's CPU code, and so the
+    last bits of a whale's floats, depend on the batch width; with groups of k a whale's
+    results depend only on its group, so any split of the population into chunks of a
+    multiple of k (Ray tasks, sub-populations) is bitwise the whole population.
     """
 
     actor_hidden: tuple[int, ...] = (300, 300)      # Table 3
@@ -99,6 +106,7 @@ class DDPGConfig:
     total_steps: int | None = None
     max_recorded_episodes: int | None = None        # default: n_episodes (or 1000)
     chunk_steps: int = 1_000                        # env steps per run_chunk call
+    lane_group: int | None = None                   # whales per compiled group (see below)
 
     def __post_init__(self) -> None:
         def bad(field: str, allowed: str) -> None:
@@ -111,7 +119,8 @@ class DDPGConfig:
         for f in ("buffer_capacity", "max_batch_size", "chunk_steps"):
             if int(getattr(self, f)) < 1:
                 bad(f, "an integer >= 1")
-        for f in ("n_episodes", "total_steps", "max_recorded_episodes", "max_episode_steps"):
+        for f in ("n_episodes", "total_steps", "max_recorded_episodes", "max_episode_steps",
+                  "lane_group"):
             v = getattr(self, f)
             if v is not None and int(v) < 1:
                 bad(f, "None or an integer >= 1")

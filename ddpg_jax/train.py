@@ -196,6 +196,10 @@ class Trainer:
     # ---- jitted entry points ---------------------------------------------------------------
     def _init_impl(self, key: jax.Array, hp: HParams, env_params: Any) -> TrainState:
         self.trace_count["init"] += 1
+        return in_lane_groups(lambda kh: self._init_lanes(*kh, env_params), (key, hp),
+                              self.config.lane_group)
+
+    def _init_lanes(self, key: jax.Array, hp: HParams, env_params: Any) -> TrainState:
         cfg, n = self.config, hp.actor_lr.shape[0]
         ks = jax.vmap(lambda k: jax.random.split(k, 3))(key)
         learner = jax.vmap(learner_init, in_axes=(0, None, 0, 0, None))(
@@ -209,6 +213,10 @@ class Trainer:
                           env_state, stats)
 
     def _chunk_impl(self, st: TrainState, env_params: Any) -> TrainState:
+        return in_lane_groups(lambda g: self._chunk_lanes(g, env_params), st,
+                              self.config.lane_group)
+
+    def _chunk_lanes(self, st: TrainState, env_params: Any) -> TrainState:
         def cond(c: tuple) -> jax.Array:
             return (c[0] < self.config.chunk_steps) & ~_all_done(c[1])
 
@@ -266,6 +274,39 @@ def _concrete_int(x: Any) -> int | None:
     except Exception:
         return None
     return int(a) if a.shape == () and np.issubdtype(a.dtype, np.integer) else None
+
+
+def in_lane_groups(fn: Any, tree: Any, k: int | None) -> Any:
+    """fn over consecutive groups of k whales (leading axis of every leaf), one at a time.
+
+    Every full group runs in the same loop body, a batch of exactly k lanes; a shorter last
+    group runs on its own. So a whale's numerics depend only on its group, not on the
+    population size. k None: fn(tree).
+    """
+    n = jax.tree_util.tree_leaves(tree)[0].shape[0]
+    if k is None:
+        return fn(tree)
+    g = n // k
+    tmap = jax.tree_util.tree_map
+    parts = []
+    if g:
+        head = tmap(lambda x: x[:g * k].reshape((g, k) + x.shape[1:]), tree)
+        out = jax.eval_shape(fn, tmap(lambda x: x[0], head))
+        out = tmap(lambda s: jnp.zeros((g,) + s.shape, s.dtype), out)
+
+        def body(i: jax.Array, acc: Any) -> Any:
+            y = fn(tmap(lambda x: jax.lax.dynamic_index_in_dim(x, i, keepdims=False), head))
+            return tmap(lambda a, v: jax.lax.dynamic_update_index_in_dim(a, v, i, 0), acc, y)
+
+        # an opaque trip count keeps XLA from unrolling a 1-group loop into other code
+        trips = jax.lax.optimization_barrier(jnp.int32(g))
+        out = jax.lax.fori_loop(0, trips, body, out)
+        parts.append(tmap(lambda x: x.reshape((g * k,) + x.shape[2:]), out))
+    if g * k < n:
+        parts.append(fn(tmap(lambda x: x[g * k:], tree)))
+    if len(parts) == 1:
+        return parts[0]
+    return tmap(lambda a, b: jnp.concatenate([a, b]), *parts)
 
 
 def _all_done(st: TrainState) -> jax.Array:

@@ -169,3 +169,25 @@ def test_bad_inputs_raise_clear_errors(trainer):
     env = ddpg_jax.vmap_env(BanditEnv())
     with pytest.raises(ValueError, match="max_episode_steps"):
         ddpg_jax.make_train(DDPGConfig(max_episode_steps=5), env, env.default_params())
+
+
+HP5 = HParams.create([1e-3, 3e-4, 2e-3, 5e-4, 1e-4], [1e-3, 2e-3, 5e-4, 1e-3, 3e-3],
+                     [0.9, 0.95, 0.8, 0.99, 0.7], [0.01, 0.05, 0.002, 0.1, 0.02],
+                     [32, 8, 17, 1, 25])
+KEYS5 = jax.random.split(jax.random.PRNGKey(5), 5)
+
+
+@pytest.mark.parametrize("group,chunks", [(1, [(0, 1), (1, 2), (3, 4)]),
+                                          (2, [(0, 2), (2, 4), (4, 5)])])
+def test_lane_groups_make_whales_independent_of_the_population(group, chunks):
+    """With lane groups of k, any sub-population starting at a multiple of k is bitwise the
+    corresponding whales of the whole population (and k = 1: a whale == its single run)."""
+    env = ddpg_jax.vmap_env(RandomLengthEnv(horizon=12, p_end=0.15))
+    tr = ddpg_jax.make_train(CFG.replace(lane_group=group), env, env.default_params())
+    full = tr.run(HP5, KEYS5)
+    assert len(set(tr.results(full)["steps"].tolist())) > 1
+    for lo, hi in chunks:
+        part = tr.run(HP5.take(slice(lo, hi)), KEYS5[lo:hi])
+        for j in range(hi - lo):
+            assert _leaves_equal(part.learner, full.learner, j, lo + j), (lo, hi, j)
+            assert _leaves_equal(part.stats, full.stats, j, lo + j), (lo, hi, j)
