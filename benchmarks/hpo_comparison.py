@@ -7,7 +7,7 @@
 Every (optimizer, seed) run is the pipeline's search stage (`python -m woa_jax.run
 --optimizer O --seed S` on the JAX backend): N trainings per iteration, T iterations, the
 same training keys. All runs advance in lockstep and one iteration's trainings of all runs
-are one vmapped population, so the comparison costs one program per iteration; iteration 0
+are one population program, so the comparison costs one program per iteration; iteration 0
 (shared by all optimizers of a seed, see `woa_jax.optimizers`) is trained once per seed.
 
 Then each run's best hyperparameters, and the reference set (Lillicrap), are trained once

@@ -5,8 +5,9 @@
 The same 8 whales (hyperparameters drawn from the wide search space; a fresh key per repeat)
 train on the JAX backend through the two executors of `woa_jax.executors`, in one process:
 
-- local: one vmapped program of 8 whales in this process;
-- ray: a local Ray of 2 CPUs, 2 tasks of 4 whales, each one vmapped program on a worker.
+- local: one program of 8 whales in this process (lane groups of 1, the CPU default);
+- ray: a local Ray of 2 CPUs, the default chunking (one chunk per worker: 2 tasks of 4
+  whales, each one program on a worker), and one task of all 8.
 
 Compile time is excluded (a warm-up iteration first, reported apart). Figures: medians of the
 repeats of the iteration's wall time; Ray's overhead = the iteration's wall time minus the
@@ -110,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     ray.init(num_cpus=2, include_dashboard=False, runtime_env={"env_vars": X.worker_env()})
     warm["ray_init"] = time.monotonic() - t0
-    for mode, size in (("ray_2x4", 4), ("ray_1x8", 8)):
+    for mode, size in (("ray_2x4", 0), ("ray_1x8", 8)):  # 0: default, one chunk per worker
         rex = X.RayExecutor(chunk_size=size)
         exp_r = fresh_exp(mode, rex)
         t0 = time.monotonic()
@@ -134,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "ray_overhead", "quick": args.quick, "repeats": repeats,
         "workload": {"whales": cfg.n_whales, "steps_per_whale": cfg.total_steps,
                      "networks": [list(cfg.actor_hidden), list(cfg.critic_hidden)],
-                     "backend": cfg.backend, "ray_workers": 2},
+                     "backend": cfg.backend, "ray_workers": 2,
+                     "lane_group": experiment.lane_group(cfg)},
         "iteration_s": wall,
         "ray_overhead_fraction": over, "ray_overhead_s": over_s,
         "ray_1x8_minus_local_fraction": vs_local,
@@ -155,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"one WOA iteration, {cfg.n_whales} whales x {cfg.total_steps} steps (JAX backend), "
           f"medians of {repeats}, 2 Ray workers:")
     print(f"  local (one program of 8):         {wall['local']:7.2f} s")
-    for m, label in (("ray_2x4", "ray, 2 tasks of 4 whales:"), ("ray_1x8", "ray, 1 task of 8:")):
+    for m, label in (("ray_2x4", "ray, default: 2 tasks of 4:"), ("ray_1x8", "ray, 1 task of 8:")):
         print(f"  {label:32s} {wall[m]:7.2f} s  x{wall['local'] / wall[m]:.2f} vs local; "
               f"overhead {over_s[m]:.2f} s = {100 * over[m]:.1f}% of the iteration "
               f"({'ok' if over[m] < TARGET else 'MISSED'} < {100 * TARGET:.0f}%); bitwise "

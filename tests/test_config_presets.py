@@ -67,6 +67,8 @@ def test_comma_separated_widths_and_bad_types():
         ({"total_steps": 50, "warmup_steps": 60}, r"'warmup_steps'.*< 50"),
         ({"buffer_size": 100}, r"'buffer_size'.*>= 512"),
         ({"checkpoint_every_s": -1.0}, r"'checkpoint_every_s'"),
+        ({"lane_group": -1}, r"'lane_group'.*>= 0"),
+        ({"lane_group": 2, "backend": "torcs"}, r"'lane_group'.*allowed: 0 with backend torcs"),
         ({"bogus": 1}, r"unknown option 'bogus'"),
     ],
 )
@@ -128,3 +130,14 @@ def test_random_start_only_on_jaxsim_and_old_configs_resume():
     old = {k: v for k, v in cfg.to_dict().items() if k != "val_random_start"}
     assert C.diff(old, cfg.to_dict()) == []  # written before the option existed: default
     assert C.diff(old, cfg.replace(val_random_start=True).to_dict()) == ["val_random_start"]
+
+
+def test_lane_group_resolution():
+    from woa_jax import experiment as E
+
+    cpu = C.resolve("smoke")
+    assert E.lane_group(cpu) == (1 if E.jax.default_backend() == "cpu" else None)  # auto
+    assert E.lane_group(cpu.replace(lane_group=3)) == 3
+    assert E.ddpg_config(cpu.replace(lane_group=3), 64).lane_group == 3
+    assert E.lane_group(C.resolve("smoke", {"backend": "torcs"})) is None  # one host call
+    assert C.diff(cpu.to_dict(), cpu.replace(lane_group=2).to_dict()) == ["lane_group"]

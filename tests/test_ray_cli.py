@@ -1,6 +1,7 @@
 """`python -m woa_jax.run --executor ray` end to end (it starts its own local Ray) against
-`--executor local`, in fresh processes: with one task per iteration the whole result
-(search, whale records, final trainings, validation) is bitwise equal."""
+`--executor local`, in fresh processes: with the default chunking (one whale per task on
+2 CPUs) the whole result (search, whale records, final trainings, validation) is bitwise
+equal."""
 
 from __future__ import annotations
 
@@ -34,8 +35,7 @@ def _strip(records):
 def test_cli_ray_equals_local(tmp_path):
     loc = _cli(["--run-dir", str(tmp_path / "local")])
     assert loc.returncode == 0, loc.stderr[-3000:]
-    ray = _cli(["--run-dir", str(tmp_path / "ray"), "--executor", "ray",
-                "--ray-chunk-size", "2"])
+    ray = _cli(["--run-dir", str(tmp_path / "ray"), "--executor", "ray"])
     assert ray.returncode == 0, ray.stderr[-3000:]
     a = json.loads((tmp_path / "local" / "result.json").read_text())
     b = json.loads((tmp_path / "ray" / "result.json").read_text())

@@ -1,8 +1,8 @@
 """The Ray executor on a local Ray cluster started here (2 CPUs), smoke preset (2 whales x 1
-WOA iteration): one task per iteration is bitwise the local executor; one whale per task
-(the default on 2 workers) equals it up to float rounding; a killed worker's task is retried
-and recorded, and a stopped driver resumes reusing the chunks that had finished, both
-bitwise equal to an undisturbed Ray run of the same chunking."""
+WOA iteration): one task per iteration and one whale per task (the default on 2 workers,
+with the CPU's default lane groups of one whale) are both bitwise the local executor; a
+killed worker's task is retried and recorded, and a stopped driver resumes reusing the
+chunks that had finished, both bitwise equal to an undisturbed run."""
 
 from __future__ import annotations
 
@@ -54,10 +54,6 @@ def local(tmp_path_factory):
     return _search(tmp_path_factory.mktemp("local") / "run")
 
 
-EXACT = ("iteration", "whale", "eval_id", "hparams", "status", "episodes", "env_steps",
-         "updates")
-
-
 def _split(rec):
     r = dict(rec)
     retries = r.pop("retries", 0)
@@ -70,17 +66,6 @@ def _same_records(ray_recs, ref_recs):
     assert len(ray_recs) == len(ref_recs) == _cfg().n_whales * _cfg().n_iterations
     for r, ref in zip(ray_recs, ref_recs, strict=True):
         assert _split(r)[0] == _split(ref)[0], (r, ref)
-
-
-def _close_records(ray_recs, ref_recs, rtol):
-    assert len(ray_recs) == len(ref_recs)
-    for r, ref in zip(ray_recs, ref_recs, strict=True):
-        r, ref = _split(r)[0], _split(ref)[0]
-        assert {k: r[k] for k in EXACT} == {k: ref[k] for k in EXACT}
-        for k in r:
-            if k not in EXACT:
-                np.testing.assert_allclose(np.asarray(r[k], float), np.asarray(ref[k], float),
-                                           rtol=rtol, atol=1e-6, err_msg=k)
 
 
 def _pids(pid_dir):
@@ -106,15 +91,15 @@ def ray_split(cluster, tmp_path_factory):
     return summary, recs, d
 
 
-def test_ray_default_chunks_equal_local_up_to_rounding(local, ray_split):
+def test_ray_default_chunks_are_bitwise_local(local, ray_split):
+    assert experiment.lane_group(_cfg()) == 1  # the CPU default
     summary, recs, d = ray_split
     names = sorted(_pids(d / "pids"))  # 2 whales on 2 workers: two tasks of one whale
     assert len(names) == 2 and names[0].endswith("-w0-0.0.pid"), names
     assert not list((d / "run" / "evals").glob("*/chunk_*.npz"))  # merged into results.npz
     assert [r["retries"] for r in recs] == [0, 0]
-    _close_records(recs, local[1], rtol=1e-3)
-    assert summary["best_values"] == local[0]["best_values"]
-    np.testing.assert_allclose(summary["best_fitness"], local[0]["best_fitness"], rtol=1e-3)
+    _same_records(recs, local[1])
+    assert summary == local[0]
 
 
 HOLD_S = 2.0

@@ -56,8 +56,16 @@ def test_chunk_slices_cover_every_whale_once():
             assert idx == list(range(n))
             assert all(0 < s.stop - s.start <= size for s in sl)
     assert X.balanced_chunk_size(8, 2) == 4 and X.balanced_chunk_size(3, 2) == 2
-    assert X.bitwise_chunking(4, X.chunk_slices(4, 4))
-    assert not X.bitwise_chunking(4, X.chunk_slices(4, 2))
+    assert X.balanced_chunk_size(8, 4, lane_group=4) == 4  # rounded up to whole groups
+    assert X.balanced_chunk_size(9, 2, lane_group=2) == 6
+    assert X.balanced_chunk_size(8, 8, lane_group=1) == 1
+    for group in (None, 1, 2, 4):
+        assert X.bitwise_chunking(4, X.chunk_slices(4, 4), group)  # one chunk: always
+    assert not X.bitwise_chunking(4, X.chunk_slices(4, 2), None)  # no groups: one chunk only
+    assert X.bitwise_chunking(4, X.chunk_slices(4, 2), 2)
+    assert X.bitwise_chunking(5, X.chunk_slices(5, 4), 2)  # chunks start at 0 and 4
+    assert not X.bitwise_chunking(4, X.chunk_slices(4, 2), 4)
+    assert not X.bitwise_chunking(6, X.chunk_slices(6, 3), 2)
     with pytest.raises(X.ExecutorError, match="chunk_size"):
         X.chunk_slices(4, 0)
 

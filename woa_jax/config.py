@@ -67,6 +67,7 @@ class ExperimentConfig:
     buffer_size: int = 100_000
     warmup_steps: int = 1_000
     chunk_steps: int = 1_000
+    lane_group: int = 0  # 0 = auto (1 on a CPU, the whole population elsewhere); jaxsim only
     checkpoint_every_s: float = 60.0
     run_dir: str = ""  # "" = runs/<preset>-<timestamp>
     progress: bool = True
@@ -124,6 +125,12 @@ HELP = {
     "buffer_size": "replay buffer capacity per whale (paper: 100000)",
     "warmup_steps": "env steps per whale before learning starts",
     "chunk_steps": "env steps per jitted training chunk (progress and checkpoint grain)",
+    "lane_group": "jaxsim: whales per vmapped lane group of the training program. 1 trains "
+    "each whale in its own lane, so its result does not depend on which other whales share "
+    "the program (a Ray split into chunks is bitwise the local run, on the CPU); k >= "
+    "n_whales is one vmapped batch of the whole population (fastest on a GPU; on this "
+    "project's 2-core CPU both run at the same speed: benchmarks/lane_groups.py); 0 = auto: "
+    "1 on a CPU, the whole population on a GPU",
     "checkpoint_every_s": "seconds between mid-training checkpoints (0: after every chunk)",
     "run_dir": "run directory (default runs/<preset>-<timestamp>)",
     "progress": "show the live progress display",
@@ -320,7 +327,10 @@ def validate(cfg: ExperimentConfig) -> None:
     _positive(cfg, ("n_whales",), 2)
     _positive(cfg, ("n_iterations", "episodes", "max_steps", "val_episodes", "val_max_steps",
                     "n_seeds", "buffer_size", "chunk_steps"))
-    _positive(cfg, ("warmup_steps", "seed", "total_steps"), 0)
+    _positive(cfg, ("warmup_steps", "seed", "total_steps", "lane_group"), 0)
+    if cfg.lane_group and cfg.backend != "jaxsim":
+        raise ConfigError("option 'lane_group': only with backend jaxsim (TORCS steps all its "
+                          f"instances as one batch); allowed: 0 with backend {cfg.backend}")
     if len(cfg.critic_hidden) != 2:
         raise ConfigError(f"option 'critic_hidden': needs exactly two widths (the action "
                           f"enters the second layer), got {cfg.critic_hidden}")

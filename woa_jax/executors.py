@@ -1,17 +1,19 @@
 """Where a WOA iteration's whale trainings run: here (local) or as Ray tasks (ray).
 
-- ``local``: the whole iteration is one vmapped program in this process
+- ``local``: the whole iteration is one jitted program in this process
   (`Experiment.train`: chunked, checkpointed, resumable mid-training).
 - ``ray``: the iteration's whales are split into contiguous chunks; each chunk is one Ray
-  task that trains its whales as one vmapped program on a worker. A whale gets the same key
+  task that trains its whales as one jitted program on a worker. A whale gets the same key
   as under ``local`` (the population key split into one key per whale, exactly as
-  `ddpg_jax`'s trainer splits it) and the whales of a population never interact. With one
-  chunk per iteration (``chunk_size`` = the population) the worker runs the very program of
-  ``local`` and the results are bitwise equal on the CPU (tested); smaller chunks are other
-  programs (XLA's CPU code depends on the population size: vectorised sums, FMA
-  contraction): they start equal up to float rounding, but training amplifies it into a
-  different, equally valid training (docs/notes/issue-7.md). A given chunk size is itself
-  reproducible (bitwise from run to run, and after retries and resumes). On the TORCS backend a task
+  `ddpg_jax`'s trainer splits it) and the whales of a population never interact. On the JAX
+  backend the training program computes the whales in lane groups (``lane_group``, by
+  default 1 on a CPU): a whale's numerics depend only on its group, so chunks that start at
+  multiples of the group size (the default chunking rounds to them) give results bitwise
+  equal to ``local`` on the CPU (tested). Other chunks are other programs (XLA's CPU code
+  depends on the vmapped batch width: vectorised sums, FMA contraction): they start equal up
+  to float rounding, but training amplifies it into a different, equally valid training
+  (docs/notes/issue-7.md); a given chunk size is itself reproducible (bitwise from run to
+  run, and after retries and resumes). On the TORCS backend a task
   builds its own batched env on the worker, so its whales drive TORCS instances on the
   worker's node. The WOA state stays on the driver.
 
@@ -91,14 +93,21 @@ def chunk_slices(n: int, chunk_size: int) -> list[slice]:
     return [slice(i, min(i + chunk_size, n)) for i in range(0, n, chunk_size)]
 
 
-def balanced_chunk_size(n: int, workers: int) -> int:
-    """The chunk size that gives one chunk per worker (ceil(n / workers))."""
-    return max(1, math.ceil(n / max(int(workers), 1)))
+def balanced_chunk_size(n: int, workers: int, lane_group: int | None = None) -> int:
+    """One chunk per worker (ceil(n / workers)), rounded up to a whole number of lane groups."""
+    size = max(1, math.ceil(n / max(int(workers), 1)))
+    return size if lane_group is None else math.ceil(size / lane_group) * lane_group
 
 
-def bitwise_chunking(n: int, slices: list[slice]) -> bool:
-    """True when chunking n whales into `slices` is bitwise the local executor (one chunk)."""
-    return len(slices) == 1 and slices[0].stop - slices[0].start == n
+def bitwise_chunking(n: int, slices: list[slice], lane_group: int | None) -> bool:
+    """True when chunking n whales into `slices` is bitwise the local executor.
+
+    With lane groups of k a whale's numerics depend only on its group, so any chunks that
+    start at multiples of k qualify; without groups only one chunk of all n does.
+    """
+    if len(slices) == 1 and slices[0].stop - slices[0].start == n:
+        return True
+    return lane_group is not None and all(sl.start % lane_group == 0 for sl in slices)
 
 
 def take(values: Mapping[str, Any], sl: slice) -> dict[str, np.ndarray]:
@@ -372,18 +381,23 @@ class RayExecutor:
 
     def _train(self, exp: Any, key: Any, values: Mapping[str, np.ndarray], n: int,
                work: Path) -> dict[str, np.ndarray]:
+        from woa_jax import experiment
+
         ray = self.ray
         self.connect()
-        size = self.chunk_size or balanced_chunk_size(n, self.workers())
+        group = experiment.lane_group(exp.cfg)
+        size = self.chunk_size or balanced_chunk_size(n, self.workers(), group)
         slices = chunk_slices(n, size)
-        if not bitwise_chunking(n, slices) and not self._warned:
+        if not bitwise_chunking(n, slices, group) and not self._warned:
             self._warned = True
+            fix = (f"a multiple of lane_group={group}" if group is not None
+                   else f"{n} (one task per iteration)")
             exp.progress.message(
                 f"ray executor: {len(slices)} chunks of <= {size} of {n} whales: reproducible "
                 "for this chunk size, but not bitwise the local executor (XLA's CPU code "
-                "depends on the population size; training amplifies the rounding); "
-                f"--ray-chunk-size {n} (one task per iteration) is bitwise local; keep the "
-                "chunk size on --resume")
+                "depends on how many whales share a vmapped batch; training amplifies the "
+                f"rounding); --ray-chunk-size {fix} is bitwise local; keep the chunk size on "
+                "--resume")
         keys = whale_keys(key, n)
         cfg_dict = exp.cfg.to_dict()
         max_batch = exp._search_max_batch()

@@ -112,6 +112,15 @@ def check_backend(name: str) -> None:
         ) from err
 
 
+def lane_group(cfg: ExperimentConfig) -> int | None:
+    """DDPGConfig.lane_group of `cfg`: None (one batch of all whales) or whales per group."""
+    if cfg.backend != "jaxsim":
+        return None  # TORCS: one host call steps every instance
+    if cfg.lane_group:
+        return cfg.lane_group
+    return 1 if jax.default_backend() == "cpu" else None
+
+
 def ddpg_config(cfg: ExperimentConfig, max_batch: int):
     """The frozen DDPGConfig of a training under `cfg` (padded minibatch of `max_batch`)."""
     import ddpg_jax
@@ -127,6 +136,7 @@ def ddpg_config(cfg: ExperimentConfig, max_batch: int):
         total_steps=cfg.total_steps or None,
         max_episode_steps=cfg.max_steps,
         chunk_steps=cfg.chunk_steps,
+        lane_group=lane_group(cfg),
         **noise,
     )
     kw.update({k: tuple(v) if isinstance(v, list) else v for k, v in cfg.ddpg.items()})
@@ -290,7 +300,7 @@ class Experiment:
       progress: a RunProgress (default: built from cfg.progress).
       command: the command line, for the report.
       executor: where the search's trainings run (`woa_jax.executors`; default local: one
-        vmapped program per iteration in this process).
+        population program per iteration in this process).
     """
 
     def __init__(self, cfg: ExperimentConfig, run_dir: str | os.PathLike | None = None,
@@ -383,7 +393,7 @@ class Experiment:
         return self.executor.fitness(self, key, values)
 
     def train_whales(self, key: Any, values: dict[str, np.ndarray]) -> np.ndarray:
-        """The local executor's fitness: the whales as one vmapped program in this process."""
+        """The local executor's fitness: the whales as one population program in this process."""
         n = int(np.asarray(values[HP_NAMES[0]]).shape[0])
         trainer = self.engine.trainer(n, self._search_max_batch())
         eid = eval_id(key, values)
