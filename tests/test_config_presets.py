@@ -67,8 +67,9 @@ def test_comma_separated_widths_and_bad_types():
         ({"total_steps": 50, "warmup_steps": 60}, r"'warmup_steps'.*< 50"),
         ({"buffer_size": 100}, r"'buffer_size'.*>= 512"),
         ({"checkpoint_every_s": -1.0}, r"'checkpoint_every_s'"),
-        ({"lane_group": -1}, r"'lane_group'.*>= 0"),
-        ({"lane_group": 2, "backend": "torcs"}, r"'lane_group'.*allowed: 0 with backend torcs"),
+        ({"lane_group": -2}, r"'lane_group'.*>= -1"),
+        ({"lane_group": 2, "backend": "torcs"},
+         r"'lane_group'.*allowed: 0 or -1 with backend torcs"),
         ({"bogus": 1}, r"unknown option 'bogus'"),
     ],
 )
@@ -139,5 +140,11 @@ def test_lane_group_resolution():
     assert E.lane_group(cpu) == (1 if E.jax.default_backend() == "cpu" else None)  # auto
     assert E.lane_group(cpu.replace(lane_group=3)) == 3
     assert E.ddpg_config(cpu.replace(lane_group=3), 64).lane_group == 3
+    assert E.lane_group(cpu.replace(lane_group=-1)) is None  # one vmapped batch
     assert E.lane_group(C.resolve("smoke", {"backend": "torcs"})) is None  # one host call
     assert C.diff(cpu.to_dict(), cpu.replace(lane_group=2).to_dict()) == ["lane_group"]
+    # a run stored before lane groups existed computed one batch, and resumes so
+    old = {k: v for k, v in cpu.to_dict().items() if k != "lane_group"}
+    assert C.with_legacy_defaults(old)["lane_group"] == -1
+    assert C.diff(old, cpu.replace(lane_group=-1).to_dict()) == []
+    assert C.diff(old, cpu.to_dict()) == ["lane_group"]

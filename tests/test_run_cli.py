@@ -111,6 +111,18 @@ def test_resume_takes_the_stored_config(tmp_path, capsys):
     assert cfg.checkpoint_every_s == 5.0  # does not change results: allowed
 
 
+def test_resume_of_a_run_stored_before_lane_groups_keeps_one_batch(tmp_path):
+    d = _stored_run(tmp_path)
+    text = (d / "config.toml").read_text()
+    (d / "config.toml").write_text("\n".join(
+        ln for ln in text.splitlines() if not ln.startswith("lane_group")))
+    cfg, resume = run.config_from_args(run.build_parser().parse_args(["--resume", str(d)]))
+    assert resume and cfg.lane_group == -1  # as that run computed: one vmapped batch
+    from woa_jax import experiment
+
+    experiment.prepare_run_dir(d, cfg, resume=True)  # the run dir's own check agrees
+
+
 def test_resume_needs_a_run_dir(tmp_path, capsys):
     rc, _, err = _main(["--resume", str(tmp_path)], capsys)
     assert rc == 2 and "option 'resume'" in err and "config.toml" in err

@@ -67,7 +67,7 @@ class ExperimentConfig:
     buffer_size: int = 100_000
     warmup_steps: int = 1_000
     chunk_steps: int = 1_000
-    lane_group: int = 0  # 0 = auto (1 on a CPU, the whole population elsewhere); jaxsim only
+    lane_group: int = 0  # 0 = auto (1 on a CPU, else one batch); -1 = one batch; jaxsim only
     checkpoint_every_s: float = 60.0
     run_dir: str = ""  # "" = runs/<preset>-<timestamp>
     progress: bool = True
@@ -127,10 +127,10 @@ HELP = {
     "chunk_steps": "env steps per jitted training chunk (progress and checkpoint grain)",
     "lane_group": "jaxsim: whales per vmapped lane group of the training program. 1 trains "
     "each whale in its own lane, so its result does not depend on which other whales share "
-    "the program (a Ray split into chunks is bitwise the local run, on the CPU); k >= "
-    "n_whales is one vmapped batch of the whole population (fastest on a GPU; on this "
-    "project's 2-core CPU both run at the same speed: benchmarks/lane_groups.py); 0 = auto: "
-    "1 on a CPU, the whole population on a GPU",
+    "the program (a Ray split into chunks is bitwise the local run, on the CPU); -1 is one "
+    "vmapped batch of the whole population (fastest on a GPU; on this project's 2-core CPU "
+    "~10 %% faster for 64-unit nets, equal for Table 3 nets: benchmarks/lane_groups.py); "
+    "0 = auto: 1 on a CPU, -1 on a GPU",
     "checkpoint_every_s": "seconds between mid-training checkpoints (0: after every chunk)",
     "run_dir": "run directory (default runs/<preset>-<timestamp>)",
     "progress": "show the live progress display",
@@ -327,10 +327,12 @@ def validate(cfg: ExperimentConfig) -> None:
     _positive(cfg, ("n_whales",), 2)
     _positive(cfg, ("n_iterations", "episodes", "max_steps", "val_episodes", "val_max_steps",
                     "n_seeds", "buffer_size", "chunk_steps"))
-    _positive(cfg, ("warmup_steps", "seed", "total_steps", "lane_group"), 0)
-    if cfg.lane_group and cfg.backend != "jaxsim":
+    _positive(cfg, ("warmup_steps", "seed", "total_steps"), 0)
+    _positive(cfg, ("lane_group",), -1)
+    if cfg.lane_group > 0 and cfg.backend != "jaxsim":
         raise ConfigError("option 'lane_group': only with backend jaxsim (TORCS steps all its "
-                          f"instances as one batch); allowed: 0 with backend {cfg.backend}")
+                          f"instances as one batch); allowed: 0 or -1 with backend "
+                          f"{cfg.backend}")
     if len(cfg.critic_hidden) != 2:
         raise ConfigError(f"option 'critic_hidden': needs exactly two widths (the action "
                           f"enters the second layer), got {cfg.critic_hidden}")
@@ -352,8 +354,19 @@ def validate(cfg: ExperimentConfig) -> None:
                           "batch size of the search spaces (512); allowed: >= 512")
 
 
+# What a stored config written before an option existed ran with, where that is not the
+# option's default: runs before lane groups computed the population as one vmapped batch.
+LEGACY_DEFAULTS: dict[str, Any] = {"lane_group": -1}
+
+
+def with_legacy_defaults(stored: dict[str, Any]) -> dict[str, Any]:
+    """A stored config dict with the options it predates set to what its run used."""
+    return {**{k: v for k, v in LEGACY_DEFAULTS.items() if k not in stored}, **stored}
+
+
 def diff(stored: dict[str, Any], requested: dict[str, Any]) -> list[str]:
     """Keys (results-changing ones only) whose values differ between two config dicts."""
+    stored = with_legacy_defaults(stored)
     keys = sorted((set(stored) | set(requested)) - set(NON_RESULT_KEYS))
     # a key missing from a stored config (written before the option existed) had its default
     dflt = ExperimentConfig().to_dict()

@@ -117,7 +117,7 @@ def lane_group(cfg: ExperimentConfig) -> int | None:
     if cfg.backend != "jaxsim":
         return None  # TORCS: one host call steps every instance
     if cfg.lane_group:
-        return cfg.lane_group
+        return cfg.lane_group if cfg.lane_group > 0 else None
     return 1 if jax.default_backend() == "cpu" else None
 
 

@@ -170,7 +170,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[ExperimentConfig, bool]:
     if not stored_path.is_file():
         raise ConfigError(f"option 'resume': {str(run_dir)!r} holds no config.toml; allowed: "
                           "a run directory made by python -m woa_jax.run")
-    stored = cfgmod.load_toml(stored_path)
+    stored = cfgmod.with_legacy_defaults(cfgmod.load_toml(stored_path))
     if flags.get("run_dir") and Path(flags["run_dir"]) != run_dir:
         raise ConfigError("option 'run_dir': differs from --resume; give only --resume RUN_DIR")
     flags["run_dir"] = str(run_dir)
