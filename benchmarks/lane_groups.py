@@ -56,7 +56,8 @@ def whale_hparams(n: int, max_batch: int):
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark, print its figures and write the JSON."""
     ap = argparse.ArgumentParser(prog="python -m benchmarks.lane_groups")
-    ap.add_argument("--quick", action="store_true", help="short chunks, 2 rounds (~1 min)")
+    ap.add_argument("--quick", action="store_true",
+                    help="short chunks, 2 rounds; Table 3 nets with batch <= 128 (~2 min)")
     ap.add_argument("--rounds", type=int, default=None, help="timed rounds (default 5)")
     args = ap.parse_args(argv)
     rounds = args.rounds or (2 if args.quick else 5)
@@ -69,8 +70,10 @@ def main(argv: list[str] | None = None) -> int:
     load0 = os.getloadavg()
     out_rows = []
     for label, actor, critic, n, mb in WORKLOADS:
-        steps = (60 if args.quick else 200) if n == 8 else (300 if args.quick else 1_000)
+        steps = (40 if args.quick else 200) if n == 8 else (300 if args.quick else 1_000)
         groups = {"one batch": n, "groups of 4": 4, "groups of 1": 1}
+        if args.quick and n == 8:  # Table 3 nets: a smaller padded batch, no groups of 4
+            mb, groups = 128, {"one batch": n, "groups of 1": 1}
         trainers, states = {}, {}
         for name, g in groups.items():  # compile, and run until every whale learns
             tr = make_trainer(actor, critic, n, mb, g, steps)
