@@ -18,7 +18,6 @@ import argparse
 import datetime
 import json
 import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -67,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     deterministic_cpu()  # as `python -m woa_jax.run` computes
     import jax
 
+    from woa_jax.experiment import machine_info
+
     load0 = os.getloadavg()
     out_rows = []
     for label, actor, critic, n, mb in WORKLOADS:
@@ -100,11 +101,9 @@ def main(argv: list[str] | None = None) -> int:
     load1 = os.getloadavg()
     out = {"benchmark": "lane_groups", "quick": args.quick, "rounds": rounds,
            "results": out_rows,
-           "machine": {"cpu_count": os.cpu_count(), "jax": jax.__version__,
-                       "platform": platform.platform(),
+           "machine": {**machine_info(),
                        "date": datetime.datetime.now().isoformat(timespec="seconds"),
-                       "load_avg_start": load0, "load_avg_end": load1,
-                       "xla_flags": os.environ.get("XLA_FLAGS", "")}}
+                       "load_avg_start": load0, "load_avg_end": load1}}
     print(f"load {load0[0]:.1f} -> {load1[0]:.1f} on {os.cpu_count()} cores")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(out, indent=1) + "\n")
