@@ -6,7 +6,9 @@ critic 29-600-(600+3)-1), Adam. JAX runs N agents as one vmapped, jitted update 
 path of ddpg_jax.train: ddpg_jax.learner.ddpg_update); PyTorch runs N independent agents in
 a Python loop (the usual way). Both do K updates per timed call on pre-generated batches.
 GFLOP/s counts the matmul FLOPs one update needs (analytic, see ``update_flops``) against a
-float32 matmul roofline (best of JAX and PyTorch on 2048^3) measured in the same run.
+float32 matmul roofline (best of JAX and PyTorch on 2048^3) measured in the same run. At 8
+whales the same scan with Adam and the soft updates replaced by a plain SGD step
+(``sgd_update``) bounds what any optimiser implementation could reach.
 
     python -m benchmarks.ddpg_updates [--quick]
 """
@@ -27,6 +29,7 @@ import jax.numpy as jnp
 
 from ddpg_jax import DDPGConfig, HParams
 from ddpg_jax.learner import ddpg_update, learner_init
+from ddpg_jax.losses import actor_loss, batch_mask, critic_loss, td_target
 from ddpg_jax.replay import Batch
 
 OBS, ACT, BATCH = 29, 3, 64
@@ -63,7 +66,22 @@ def _timeit(fn, repeats: int) -> list[float]:
 
 
 # ---- JAX ------------------------------------------------------------------------------------
-def make_jax(n: int, k: int):
+def sgd_update(learner, batch, gamma, tau, batch_size, config):
+    """The update's gradients with a plain SGD step and no target update (same signature).
+
+    Not DDPG: a bound on what any optimiser implementation could reach, since Adam and the
+    soft updates are all that it leaves out.
+    """
+    w = batch_mask(batch.reward.shape[0], batch_size)
+    y = td_target(learner.target_actor, learner.target_critic, batch, gamma, config)
+    c_loss, c_grad = jax.value_and_grad(critic_loss)(learner.critic, batch, y, w)
+    critic = jax.tree_util.tree_map(lambda p, g: p - 1e-3 * g, learner.critic, c_grad)
+    a_loss, a_grad = jax.value_and_grad(actor_loss)(learner.actor, critic, batch, w, config)
+    actor = jax.tree_util.tree_map(lambda p, g: p - 1e-4 * g, learner.actor, a_grad)
+    return learner.replace(actor=actor, critic=critic), c_loss, a_loss
+
+
+def make_jax(n: int, k: int, update=ddpg_update):
     """A jitted function doing k population updates of n whales (lax.scan)."""
     cfg = DDPGConfig(max_batch_size=BATCH, n_episodes=1)
     hp = HParams.create([1e-4] * n, [1e-3] * n, [0.99] * n, [1e-3] * n, [BATCH] * n)
@@ -76,7 +94,7 @@ def make_jax(n: int, k: int):
                     jax.random.uniform(kb[1], (*shp, ACT)),
                     jax.random.normal(kb[2], shp), jax.random.normal(kb[3], (*shp, OBS)),
                     jnp.zeros(shp))
-    pop_update = jax.vmap(ddpg_update, in_axes=(0, 0, 0, 0, 0, None))
+    pop_update = jax.vmap(update, in_axes=(0, 0, 0, 0, 0, None))
 
     @jax.jit
     def run(lrn, bs):
@@ -93,6 +111,19 @@ def make_jax(n: int, k: int):
 
     call()  # compile
     return call
+
+
+def optimizer_free_bound(n: int, k: int, repeats: int, flops: int, roof: float) -> dict:
+    """The DDPG update vs `sgd_update`, interleaved: how far a free optimiser step goes."""
+    calls = {"ddpg": make_jax(n, k), "sgd": make_jax(n, k, sgd_update)}
+    times: dict[str, list[float]] = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, c in calls.items():
+            times[name] += _timeit(c, 1)
+    ups = {name: n * k / statistics.median(v) for name, v in times.items()}
+    return {"n": n, "ddpg_updates_per_s": ups["ddpg"], "sgd_updates_per_s": ups["sgd"],
+            "ratio": ups["sgd"] / ups["ddpg"],
+            "sgd_roofline_frac": ups["sgd"] * flops / 1e9 / roof}
 
 
 def jax_small_matmul(reps: int = 200):
@@ -277,6 +308,11 @@ def main() -> None:
         rows.append(row)
         print(f"{n:>3} {uj:>10.1f} {ut:>12.1f} {uj / ut:>6.2f} {row['jax_gflops']:>12.1f} "
               f"{100 * row['jax_roofline_frac']:>5.0f}% {row['torch_gflops']:>14.1f}")
+    bound = optimizer_free_bound(8, 40 // 8 if args.quick else 100 // 8, repeats, flops,
+                                 roof["gflops"])
+    print(f"bound at 8 whales: the same scan with a plain SGD step and no target update "
+          f"{bound['sgd_updates_per_s']:.1f} vs {bound['ddpg_updates_per_s']:.1f} updates/s "
+          f"(x{bound['ratio']:.2f}) = {100 * bound['sgd_roofline_frac']:.0f}% of the roofline")
     load1 = os.getloadavg()
     out = {
         "benchmark": "ddpg_updates", "quick": args.quick, "repeats": repeats,
@@ -291,6 +327,7 @@ def main() -> None:
                    "critic": [OBS, 600, "600(+3 action)", 1], "flops_per_update": flops},
         "roofline": {"matmul_size": mm, **roof},
         "rows": rows,
+        "optimizer_free_bound": bound,
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2))
