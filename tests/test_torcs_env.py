@@ -24,7 +24,7 @@ def axis_policy(obs: jax.Array) -> jax.Array:
     return jnp.stack([steer, jnp.full_like(steer, 0.4), jnp.zeros_like(steer)], axis=1)
 
 
-@pytest.mark.parametrize("host_call_mode", [
+@pytest.mark.parametrize("host_call_mode", ["native"] + [
     m for m in host_call.MODES if m != "direct" or host_call.DIRECT_AVAILABLE])
 def test_batched_env_in_jitted_scan_two_instances(host_call_mode):
     n, steps, max_steps = 2, 400, 150
@@ -82,6 +82,59 @@ def test_batched_env_in_jitted_scan_two_instances(host_call_mode):
         benv.close()
     # close ended every process of the pool and removed its scratch dir
     assert all(p.returncode() is not None and not p.scratch.exists() for p in procs)
+
+
+def _rollout(mode: str, chunks: int, length: int, max_steps: int, kill_after: int | None = None):
+    """Two cars (car 1 brakes: no-progress ends) through the env in jitted scans of `length`
+    steps; slot 0's TORCS is killed after chunk `kill_after`. (outputs, pool stats, calls)."""
+    n = 2
+    benv = TorcsBatchEnv(n, host_call_mode=mode)
+    params = benv.default_params(track="aalborg", max_steps=max_steps)
+    keys = jax.random.split(jax.random.key(0), n)
+
+    @jax.jit
+    def chunk(obs, st):
+        def body(c, _):
+            obs, st = c
+            a = axis_policy(obs).at[1].set(jnp.array([0.0, 0.0, 1.0]))
+            obs2, st2, r, te, tr, info = benv.step(keys, st, a, params)
+            return (obs2, st2), (obs2, r, te, tr, info, st2.t, st2.no_progress, st2.distance)
+
+        return jax.lax.scan(body, (obs, st), None, length=length)
+
+    try:
+        obs, st = jax.jit(benv.reset)(keys, params)
+        outs = []
+        for k in range(chunks):
+            (obs, st), out = chunk(obs, st)
+            outs.append(jax.device_get(out))
+            if k == kill_after:
+                benv.pool.kill_slot(0)
+        stacked = jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)
+        return stacked, benv.pool.stats, dict(benv.calls)
+    finally:
+        benv.close()
+
+
+def test_native_step_equals_the_python_step_and_recovers_a_killed_instance():
+    """The C++ step (default) gives the Python step's results bit for bit, over episode ends
+    (truncation, no-progress termination, auto-reset), calling Python only at those steps;
+    and a TORCS killed mid-episode under the native step is relaunched and replayed exactly."""
+    ref, ref_stats, _ = _rollout("direct", 4, 100, max_steps=150)
+    got, stats, calls = _rollout("native", 4, 100, max_steps=150)
+    for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(ref), strict=True):
+        np.testing.assert_array_equal(a, b)
+    done = got[2] | got[3]
+    assert done[:, 0].sum() == 2 and done[:, 1].sum() >= 3  # both kinds of episode end
+    assert calls["finish_native"] == done.any(axis=1).sum()  # Python only at episode ends
+    assert stats.episodes == ref_stats.episodes
+    killed, kstats, _ = _rollout("native", 4, 100, max_steps=150, kill_after=1)
+    for a, b in zip(jax.tree_util.tree_leaves(killed), jax.tree_util.tree_leaves(ref),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)  # the episode goes on as if nothing happened
+    assert kstats.faults_detected == 1 and kstats.retries == 1
+    assert kstats.replay_mismatches == 0 and kstats.episodes_cut == 0
+    assert kstats.replayed_steps == 200 - 150 + 1  # car 0's episode since its truncation
 
 
 def _run_pool(kill_at: int | None, steps: int = 300) -> tuple[np.ndarray, TorcsPool]:

@@ -6,8 +6,12 @@
 
 The same interface as ``ddpg_jax.env_api.vmap_env(sim_track.env.SimTrackEnv())``, so the
 DDPG population's jitted ``lax.scan`` / ``while_loop`` drives N TORCS processes in parallel.
-Each reset and step is one ordered host call for all N cars (``torcs_bridge.host_call``:
-io_callback's ordered IO effect; never pure_callback).
+Each reset is one ordered host call for all N cars (``torcs_bridge.host_call``: io_callback's
+ordered IO effect; never pure_callback). A step is, by default, one call of the native step
+(``torcs_bridge.native``: the UDP exchange, decoding and episode rules in C++, no Python)
+followed, only when some car needs it (an episode ended, a fault, a late reply), by one
+ordered host call of ``TorcsPool.finish_native``; without the native library, or with
+``WOA_TORCS_HOST_CALL=direct|io_callback``, every step is one host call of the Python pool.
 ``params`` is static (no array leaves): track name and episode rules are fixed at trace time,
 so one env object can train on Aalborg and validate on Alpine-1 (each params value compiles
 its own program). ``keys`` are accepted and unused: TORCS always starts on the grid and is
@@ -17,6 +21,7 @@ deterministic; exploration comes from the agent's noise.
 from __future__ import annotations
 
 import functools
+import os
 from typing import Any
 
 import jax
@@ -25,8 +30,8 @@ import numpy as np
 from flax import struct
 
 from sim_track import obs as sobs
-from torcs_bridge import paths
-from torcs_bridge.host_call import default_mode, host_call
+from torcs_bridge import native, paths
+from torcs_bridge.host_call import DIRECT_AVAILABLE, MODE_ENV, MODES, default_mode, host_call
 from torcs_bridge.launcher import RaceConfig
 from torcs_bridge.pool import PACKED_WIDTH, EpisodeRules, TorcsPool, raw_obs, unpack
 
@@ -60,8 +65,9 @@ class TorcsBatchEnv:
     Args:
         n: number of cars (whales).
         pool: the host pool (default: a new TorcsPool(n)).
-        host_call_mode: "direct" or "io_callback" (torcs_bridge.host_call; default: direct
-            when this JAX supports it).
+        host_call_mode: "native" (the C++ step, Python only where needed), "direct" or
+            "io_callback" (a Python host call per step, torcs_bridge.host_call); default
+            ``step_modes()[0]``.
     """
 
     obs_dim = sobs.OBS_DIM
@@ -70,11 +76,20 @@ class TorcsBatchEnv:
     def __init__(self, n: int, pool: TorcsPool | None = None,
                  host_call_mode: str | None = None) -> None:
         self.n = int(n)
-        self.host_call_mode = host_call_mode or default_mode()
+        self.host_call_mode = host_call_mode or default_step_mode()
+        if self.host_call_mode not in STEP_MODES:
+            raise ValueError(f"host_call_mode: {self.host_call_mode!r}; allowed {STEP_MODES}")
+        # the host calls of reset and of a native step's Python part
+        self.python_mode = self.host_call_mode if self.host_call_mode != "native" \
+            else "direct" if DIRECT_AVAILABLE else "io_callback"
         self.pool = pool or TorcsPool(self.n)
         if self.pool.n != self.n:
             raise ValueError(f"pool has {self.pool.n} cars, env wants {self.n}")
-        self.calls = {"reset": 0, "step": 0}
+        if self.host_call_mode == "native":
+            if not native.available():
+                raise RuntimeError(f"host_call_mode 'native': {native.load_error()}")
+            self.pool.use_native()
+        self.calls = {"reset": 0, "step": 0, "finish_native": 0}
 
     def default_params(
         self,
@@ -108,6 +123,14 @@ class TorcsBatchEnv:
         # one f32 array [N, PACKED_WIDTH]: a single host-to-device transfer
         return self.pool.step_packed(actions)
 
+    def _host_finish(self, track: str, rules: EpisodeRules, rows: np.ndarray,
+                     status: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        self.calls["finish_native"] += 1
+        if self.pool.track != track or self.pool.rules != rules:
+            raise RuntimeError(f"TorcsBatchEnv.step with params for {track!r} after a reset "
+                               f"for {self.pool.track!r}: call reset with the same params")
+        return self.pool.finish_native(rows, status, actions)
+
     # ---- the env API -----------------------------------------------------------------------
     def reset(self, keys: jax.Array, params: TorcsParams) -> tuple[jax.Array, TorcsState]:
         """Start N episodes on params.track: (obs f32[N, 29], state)."""
@@ -116,7 +139,7 @@ class TorcsBatchEnv:
         core = host_call(
             functools.partial(self._host_reset, params.track, params.rules()),
             jax.ShapeDtypeStruct((n, self.obs_dim), jnp.float32),
-            mode=self.host_call_mode,
+            mode=self.python_mode,
         )
         obs = raw_obs(core, jnp)  # scaled as step's observations are, bit for bit
         z = jnp.zeros((n,), jnp.int32)
@@ -127,12 +150,21 @@ class TorcsBatchEnv:
     ) -> tuple[jax.Array, TorcsState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
         """Step the N cars with auto-reset; see ddpg_jax.env_api and the module docstring."""
         self._check_n(keys, "step")
-        packed = host_call(
-            functools.partial(self._host_step, params.track, params.rules()),
-            jax.ShapeDtypeStruct((self.n, PACKED_WIDTH), jnp.float32),
-            jnp.asarray(actions, jnp.float32),
-            mode=self.host_call_mode,
-        )
+        shape = jax.ShapeDtypeStruct((self.n, PACKED_WIDTH), jnp.float32)
+        actions = jnp.asarray(actions, jnp.float32)
+        if self.host_call_mode == "native":
+            rules = params.rules()
+            rows, status = native.step(self.pool.native.handle,
+                                       self.pool.native_config(params.track, rules),
+                                       PACKED_WIDTH, actions, state.t)
+            finish = functools.partial(self._host_finish, params.track, rules)
+            packed = jax.lax.cond(
+                jnp.any(status != 0),
+                lambda: host_call(finish, shape, rows, status, actions, mode=self.python_mode),
+                lambda: rows)
+        else:
+            packed = host_call(functools.partial(self._host_step, params.track, params.rules()),
+                               shape, actions, mode=self.host_call_mode)
         out = unpack(packed, jnp)
         info = {k: out[k] for k in ("terminal_obs", "distance", "distance_raced", "off_track",
                                     "backwards", "no_progress", "fault", "invalid")}
@@ -149,6 +181,19 @@ class TorcsBatchEnv:
     def __repr__(self) -> str:
         return (f"TorcsBatchEnv(n={self.n}, mode={self.pool.race.mode!r}, "
                 f"host_call={self.host_call_mode!r})")
+
+
+STEP_MODES = ("native", *MODES)
+
+
+def default_step_mode() -> str:
+    """$WOA_TORCS_HOST_CALL if set, else "native" when built, else host_call's default."""
+    mode = os.environ.get(MODE_ENV)
+    if mode is None:
+        return "native" if native.available() else default_mode()
+    if mode not in STEP_MODES:
+        raise ValueError(f"{MODE_ENV}={mode!r}; allowed {STEP_MODES}")
+    return mode
 
 
 _ENVS: dict[tuple, TorcsBatchEnv] = {}

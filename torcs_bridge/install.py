@@ -7,7 +7,9 @@ Steps (each skipped when its result is already cached, ``--force`` redoes all):
    and cache dir (the system's apt configuration is not touched); plib's ``sg.h``/``ul.h``
    from the ``libplib-dev`` .deb, unpacked privately. Only the needed headers are kept.
 3. Build the robot (``make`` in ``torcs_bridge/robot``, output in the cache).
-4. A private LIBDIR mirroring the system one with symlinks, plus ``drivers/woa_scr``.
+4. A private LIBDIR mirroring the system one with symlinks, plus ``drivers/woa_scr``;
+   the batched env's native step (``make`` in ``torcs_bridge/native``: an XLA FFI handler
+   built against ``jax.ffi.include_dir()``, output in the cache).
 5. Verify with a short headless race on Aalborg; write ``install.json``.
 
 Everything is written under ``$WOA_TORCS_CACHE`` (default ``~/.cache/woa-jax/torcs``).
@@ -186,6 +188,31 @@ def build_robot(cache: Path, inc: Path) -> Path:
     return out
 
 
+def native_hash() -> str:
+    """Hash of the native step's sources, build file and the JAX version (its FFI headers)."""
+    import jax
+
+    h = hashlib.sha256(jax.__version__.encode())
+    for f in sorted(paths.NATIVE_SRC.glob("*")):
+        if f.is_file():
+            h.update(f.name.encode() + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def build_native(cache: Path) -> Path:
+    """make the batched env's native step (an XLA FFI handler) into cache/native/<hash>."""
+    import jax
+
+    out = cache / "native" / native_hash()
+    lib = out / paths.NATIVE_LIB
+    if lib.exists():
+        return lib
+    log(f"building the native env step into {out}")
+    run(["make", "-C", str(paths.NATIVE_SRC), f"JAX_INCLUDE={jax.ffi.include_dir()}",
+         f"BUILD_DIR={out}"], "make native step")
+    return lib
+
+
 def make_libdir(build: Path) -> Path:
     """The private LIBDIR: symlinks to the system one, plus drivers/woa_scr (rebuilt)."""
     lib = paths.private_libdir()
@@ -236,12 +263,14 @@ def install(force: bool = False, keep_source: bool = False) -> dict:
     cache = paths.cache_dir()
     cache.mkdir(parents=True, exist_ok=True)
     stamp = paths.read_stamp()
-    if not force and paths.installed() and stamp and stamp.get("source_hash") == source_hash():
+    if (not force and paths.installed() and stamp and stamp.get("source_hash") == source_hash()
+            and stamp.get("native_hash") == native_hash()):
         log(f"already installed ({paths.stamp_path()})")
         return stamp
     if force:
         shutil.rmtree(cache / "include", ignore_errors=True)
         shutil.rmtree(cache / "build", ignore_errors=True)
+        shutil.rmtree(cache / "native", ignore_errors=True)
     paths.stamp_path().unlink(missing_ok=True)
     t0 = time.monotonic()
     ensure_torcs()
@@ -252,6 +281,7 @@ def install(force: bool = False, keep_source: bool = False) -> dict:
             f.unlink()
     build = build_robot(cache, inc)
     libdir = make_libdir(build)
+    native = build_native(cache)
     log("verifying with a short headless race on Aalborg")
     check = verify()
     record = {
@@ -260,6 +290,8 @@ def install(force: bool = False, keep_source: bool = False) -> dict:
         "torcs_version": _pkg_version("torcs", "Version"),
         "libdir": str(libdir),
         "build": str(build),
+        "native_hash": native_hash(),
+        "native_lib": str(native),
         "include": str(inc),
         "verify": check,
         "install_seconds": round(time.monotonic() - t0, 1),

@@ -12,6 +12,8 @@ DATADIR = Path("/usr/share/games/torcs")
 ROBOT_NAME = "woa_scr"
 ROBOT_SRC = Path(__file__).resolve().parent / "robot"
 CACHE_ENV = "WOA_TORCS_CACHE"
+NATIVE_SRC = Path(__file__).resolve().parent / "native"
+NATIVE_LIB = "libwoa_step.so"
 
 
 def cache_dir() -> Path:
@@ -59,3 +61,10 @@ def track_categories() -> dict[str, str]:
                 if (trk / f"{trk.name}.xml").exists():
                     out[trk.name] = cat.name
     return out
+
+
+def native_lib() -> Path | None:
+    """The built native env step (torcs_bridge.install), or None when not built."""
+    stamp = read_stamp()
+    lib = Path(stamp["native_lib"]) if stamp and stamp.get("native_lib") else None
+    return lib if lib is not None and lib.exists() else None

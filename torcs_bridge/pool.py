@@ -20,6 +20,7 @@ identification, not a TORCS start-up.
 from __future__ import annotations
 
 import atexit
+import functools
 import math
 import struct
 import weakref
@@ -29,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from sim_track import obs as sobs
-from torcs_bridge import paths, protocol, scripted
+from torcs_bridge import client, paths, protocol, scripted
 from torcs_bridge.client import EpisodeOver, ScrClient, TorcsDied, TorcsTimeout
 from torcs_bridge.launcher import RaceConfig, Reaper, TorcsError, TorcsProcess
 
@@ -45,6 +46,9 @@ BOOL_FLAGS = frozenset({"terminated", "truncated", "off_track", "backwards", "no
 PACKED_WIDTH = 2 * CORE_LEN + len(FLAGS)
 _ROW = struct.Struct(f"={PACKED_WIDTH}f")  # one row, packed straight into the f32 output
 _T_COL = 2 * CORE_LEN + FLAGS.index("t")
+_INVALID_COL = 2 * CORE_LEN + FLAGS.index("invalid")
+# torcs_bridge.native.STATUS (not imported here: the pool works without the native library)
+_NATIVE = {"ok": 0, "done": 1, "pending": 2, "over": 3, "undecoded": 4, "not_ready": 5}
 _NP_COL = 2 * CORE_LEN + FLAGS.index("no_progress_count")
 
 
@@ -140,6 +144,7 @@ class TorcsPool:
         self.rules = EpisodeRules()
         self._ready = False  # every slot has a live episode
         self._closed = False
+        self.native: Any = None  # torcs_bridge.native.Bridge once use_native() was called
         self._finalizer = weakref.finalize(self, TorcsPool._kill_all, self.slots, self.reaper)
         atexit.register(self._finalizer)
 
@@ -171,11 +176,13 @@ class TorcsPool:
         self.stats.episodes += 1
         if self.prelaunch:
             s.spare = self._launch()
+        self._push(i, history=True)
         return s.core
 
     def _end_episode(self, i: int) -> None:
         """meta=1 to the slot's process; the reaper collects it when it exits."""
         self._ready = False
+        self._unready(i)
         s = self.slots[i]
         if s.cli is not None:
             s.cli.end_episode()
@@ -210,6 +217,7 @@ class TorcsPool:
         self._ready = all(s.cli is not None for s in self.slots)
 
     def _discard(self, i: int) -> None:
+        self._unready(i)
         s = self.slots[i]
         if s.cli is not None:
             s.cli.close()
@@ -246,6 +254,7 @@ class TorcsPool:
                 else:
                     s.history, s.core, s.t, s.no_progress = history, core, t, no_progress
                     s.retries = retries
+                    self._push(i, history=True)
                     return core
                 s.retries = self.max_retries  # diverged: retrying would diverge again
             except (TorcsDied, TorcsTimeout, TorcsError, protocol.ProtocolError, EpisodeOver):
@@ -261,6 +270,7 @@ class TorcsPool:
             raise ValueError(f"track: {track!r} is not installed; allowed "
                              f"{sorted(paths.track_categories())}")
         self.track, self.rules = track, rules
+        self._configure_native()
         for i in range(self.n):
             self._end_episode(i)
         self._start_episodes(list(range(self.n)))
@@ -285,7 +295,7 @@ class TorcsPool:
             raise RuntimeError("TorcsPool.step before reset (or after a failed one)")
         if self.reaper.pending:
             self.reaper.reap()
-        slots, r = self.slots, self.rules
+        slots = self.slots
         (lo_s, lo_a, lo_b), (hi_s, hi_a, hi_b) = _ACTION_LOW, _ACTION_HIGH
         acts = np.asarray(actions).reshape(self.n, 3).tolist()
         for s, (steer, accel, brake) in zip(slots, acts, strict=True):
@@ -298,32 +308,140 @@ class TorcsPool:
             s.cli.send(act)
         out, done = np.empty((self.n, PACKED_WIDTH), np.float32), []
         for i, s in enumerate(slots):
-            prev, cut, fault = s.core[DIST], False, False
-            try:
-                s.core = s.cli.recv_core()
-            except EpisodeOver:
-                cut = True  # TORCS ended the race itself: keep the last message
-            except (TorcsDied, TorcsTimeout, protocol.ProtocolError):
-                self.stats.faults_detected += 1
-                if self._recover(i) is None:
-                    cut = fault = True
-                    self.stats.episodes_cut += 1
-            c = s.core
-            cos_a = math.cos(c[0])
-            s.no_progress = s.no_progress + 1 if c[21] * cos_a < r.min_progress_kmh else 0
-            s.t += 1
-            off, back = abs(c[20]) > 1.0, cos_a < 0.0
-            stuck = r.no_progress_steps > 0 and s.no_progress >= r.no_progress_steps
-            term = off or back or stuck
-            invalid = c[TIMEOUTS] > self.max_timeouts
-            trunc = (s.t >= r.max_steps or cut or invalid) and not term
-            _ROW.pack_into(out, i * _ROW.size, *c, *c, term, trunc, s.t, s.no_progress,
-                           c[DIST] - prev, off, back, stuck, fault, invalid)
-            if term or trunc:
+            prev = s.core[DIST]
+            cut, fault = self._receive(i, s.cli.recv_core)
+            if self._row(i, prev, cut, fault, out):
                 done.append(i)
-                self.stats.invalid_episodes += invalid
         if done:
             self._finish(done, out, auto_reset)
+        return out
+
+    def _receive(self, i: int, recv: Any) -> tuple[bool, bool]:
+        """Car i's next message into its slot via ``recv()``: (cut, fault).
+
+        A fault (the process died or hung, a malformed message) relaunches and replays the
+        episode (``_recover``); if that fails the episode is cut and keeps its last message.
+        """
+        s = self.slots[i]
+        try:
+            s.core = recv()
+        except EpisodeOver:
+            return True, False  # TORCS ended the race itself: keep the last message
+        except (TorcsDied, TorcsTimeout, protocol.ProtocolError):
+            self.stats.faults_detected += 1
+            if self._recover(i) is None:
+                self.stats.episodes_cut += 1
+                return True, True
+        return False, False
+
+    def _row(self, i: int, prev_dist: float, cut: bool, fault: bool, out: np.ndarray) -> bool:
+        """Car i's counters, episode rules and packed row after a step; True if it ended."""
+        s, r = self.slots[i], self.rules
+        c = s.core
+        cos_a = math.cos(c[0])
+        s.no_progress = s.no_progress + 1 if c[21] * cos_a < r.min_progress_kmh else 0
+        s.t += 1
+        off, back = abs(c[20]) > 1.0, cos_a < 0.0
+        stuck = r.no_progress_steps > 0 and s.no_progress >= r.no_progress_steps
+        term = off or back or stuck
+        invalid = c[TIMEOUTS] > self.max_timeouts
+        trunc = (s.t >= r.max_steps or cut or invalid) and not term
+        _ROW.pack_into(out, i * _ROW.size, *c, *c, term, trunc, s.t, s.no_progress,
+                       c[DIST] - prev_dist, off, back, stuck, fault, invalid)
+        if term or trunc:
+            self.stats.invalid_episodes += invalid
+            return True
+        return False
+
+    # ---- the native step (torcs_bridge.native) ---------------------------------------------
+    def use_native(self) -> None:
+        """Keep the slots on the C++ side too, for TorcsBatchEnv's native step."""
+        if self.native is None:
+            from torcs_bridge import native
+
+            self.native = native.Bridge(self.n)
+            self._configure_native()
+            for i in range(self.n):
+                self._push(i, history=True)
+
+    def _configure_native(self) -> None:
+        if self.native is not None:
+            r = self.rules
+            self.native.configure(
+                (r.max_steps, r.min_progress_kmh, r.no_progress_steps, self.max_timeouts),
+                _ACTION_LOW, _ACTION_HIGH, protocol.GEAR_UP_KMH, client.POLL_S,
+                self.native_config(self.track, r))
+
+    @staticmethod
+    def native_config(track: str, rules: EpisodeRules) -> int:
+        """The id a native step for (track, rules) must carry (native.config_id)."""
+        from torcs_bridge import native
+
+        return native.config_id(track, rules)
+
+    def _push(self, i: int, history: bool = False) -> None:
+        """Slot i's state to the C++ side (no live episode: socket -1)."""
+        if self.native is not None:
+            s = self.slots[i]
+            fd = s.cli.fileno() if s.cli is not None and self._live(i) else -1
+            self.native.set_slot(i, fd, s.core if s.core else None, s.t, s.no_progress)
+            if history:
+                self.native.set_history(i, s.history)
+
+    def _live(self, i: int) -> bool:
+        return self.slots[i].cli is not None and self.slots[i].proc is not None
+
+    def _unready(self, i: int) -> None:
+        if self.native is not None:
+            self.native.set_slot(i, -1, None, self.slots[i].t, self.slots[i].no_progress)
+
+    def _pull(self, i: int, history: bool = False) -> None:
+        """Slot i's state as the native steps left it."""
+        s = self.slots[i]
+        s.core, s.t, s.no_progress = self.native.get_slot(i)
+        if history:
+            s.history = self.native.history(i)
+
+    def finish_native(self, packed: np.ndarray, status: np.ndarray,
+                      actions: np.ndarray) -> np.ndarray:
+        """Complete a native step for the cars its status leaves to Python; the final rows.
+
+        "done": end the episode (and start the next); "pending": keep waiting, with the
+        client's deadline and liveness checks; "over": the race ended (cut); "undecoded":
+        ``protocol.decode_core`` decides (a ProtocolError is a fault); "not_ready" (all
+        cars): the native step sent nothing and this Python step does all of it.
+        """
+        codes = np.asarray(status).tolist()
+        if codes and codes[0] == _NATIVE["not_ready"]:
+            for i in range(self.n):
+                self._pull(i, history=True)
+            out = self.step_packed(actions)
+            for i in range(self.n):
+                self._push(i, history=True)
+            return out
+        if self.reaper.pending:
+            self.reaper.reap()
+        out, done = np.array(packed, dtype=np.float32), []
+        for i, code in enumerate(codes):
+            if code == _NATIVE["ok"]:
+                continue
+            self._pull(i, history=code != _NATIVE["done"])
+            if code == _NATIVE["done"]:
+                self.stats.invalid_episodes += bool(out[i, _INVALID_COL] > 0.5)
+                done.append(i)
+                continue
+            recv = {_NATIVE["pending"]: self.slots[i].cli.recv_core,
+                    _NATIVE["over"]: _episode_over,
+                    _NATIVE["undecoded"]: functools.partial(protocol.decode_core,
+                                                            self.native.raw(i))}[code]
+            prev = self.slots[i].core[DIST]
+            cut, fault = self._receive(i, recv)
+            if self._row(i, prev, cut, fault, out):
+                done.append(i)
+            else:
+                self._push(i, history=True)
+        if done:
+            self._finish(done, out, auto_reset=True)
         return out
 
     def _finish(self, done: list[int], out: np.ndarray, auto_reset: bool) -> None:
@@ -350,6 +468,8 @@ class TorcsPool:
         if not self._closed:
             self._closed, self._ready = True, False
             self._finalizer()
+            if self.native is not None:
+                self.native.close()
 
     @staticmethod
     def _kill_all(slots: list[Slot], reaper: Reaper) -> None:
@@ -406,3 +526,7 @@ def unpack(packed: Any, xp: Any = np) -> dict[str, Any]:
     out["reward"] = sobs.reward(term[:, 21], term[:, 0], term[:, 20], xp=xp)
     out["distance_raced"] = term[:, DIST]
     return out
+
+
+def _episode_over() -> list[float]:
+    raise EpisodeOver("the race ended")
