@@ -26,9 +26,10 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import optax
 
 from ddpg_jax import DDPGConfig, HParams
-from ddpg_jax.learner import ddpg_update, learner_init
+from ddpg_jax.learner import Learner, ddpg_update, learner_init
 from ddpg_jax.losses import actor_loss, batch_mask, critic_loss, td_target
 from ddpg_jax.replay import Batch
 
@@ -81,6 +82,42 @@ def sgd_update(learner, batch, gamma, tau, batch_size, config):
     return learner.replace(actor=actor, critic=critic), c_loss, a_loss
 
 
+def _adam_and_soft_update(params, grads, opt_state, target, tau):
+    """optax's Adam step (same state, same formula) and the soft target update, written as
+    one elementwise pass per leaf, so XLA cannot leave any intermediate in memory."""
+    b1, b2, eps = 0.9, 0.999, 1e-8  # optax.adam's defaults, as ddpg_jax uses them
+    adam = opt_state.inner_state[0]
+    count = optax.safe_int32_increment(adam.count)
+    lr = opt_state.hyperparams["learning_rate"]
+    c1, c2 = 1 - b1 ** count.astype(jnp.float32), 1 - b2 ** count.astype(jnp.float32)
+
+    def leaf(p, g, m, v, t):
+        m2, v2 = b1 * m + (1 - b1) * g, b2 * v + (1 - b2) * (g * g)
+        p2 = p - lr * ((m2 / c1) / (jnp.sqrt(v2 / c2) + eps))
+        return p2, m2, v2, tau * p2 + (1.0 - tau) * t
+
+    out = jax.tree_util.tree_map(leaf, params, grads, adam.mu, adam.nu, target)
+    p2, m2, v2, t2 = jax.tree_util.tree_transpose(
+        jax.tree_util.tree_structure(params), jax.tree_util.tree_structure((0, 0, 0, 0)), out)
+    adam = adam._replace(count=count, mu=m2, nu=v2)
+    opt_state = opt_state._replace(count=optax.safe_int32_increment(opt_state.count),
+                                   inner_state=(adam, *opt_state.inner_state[1:]))
+    return p2, opt_state, t2
+
+
+def fused_update(learner, batch, gamma, tau, batch_size, config):
+    """The DDPG update with Adam and the soft update hand-fused per leaf (same signature)."""
+    w = batch_mask(batch.reward.shape[0], batch_size)
+    y = td_target(learner.target_actor, learner.target_critic, batch, gamma, config)
+    c_loss, c_grad = jax.value_and_grad(critic_loss)(learner.critic, batch, y, w)
+    critic, c_opt, t_critic = _adam_and_soft_update(learner.critic, c_grad, learner.critic_opt,
+                                                    learner.target_critic, tau)
+    a_loss, a_grad = jax.value_and_grad(actor_loss)(learner.actor, critic, batch, w, config)
+    actor, a_opt, t_actor = _adam_and_soft_update(learner.actor, a_grad, learner.actor_opt,
+                                                  learner.target_actor, tau)
+    return Learner(actor, critic, t_actor, t_critic, a_opt, c_opt), c_loss, a_loss
+
+
 def make_jax(n: int, k: int, update=ddpg_update):
     """A jitted function doing k population updates of n whales (lax.scan)."""
     cfg = DDPGConfig(max_batch_size=BATCH, n_episodes=1)
@@ -114,8 +151,10 @@ def make_jax(n: int, k: int, update=ddpg_update):
 
 
 def optimizer_free_bound(n: int, k: int, repeats: int, flops: int, roof: float) -> dict:
-    """The DDPG update vs `sgd_update`, interleaved: how far a free optimiser step goes."""
-    calls = {"ddpg": make_jax(n, k), "sgd": make_jax(n, k, sgd_update)}
+    """The DDPG update vs `fused_update` and `sgd_update`, interleaved: what a hand-fused
+    Adam gains, and how far a free optimiser step goes."""
+    calls = {"ddpg": make_jax(n, k), "fused": make_jax(n, k, fused_update),
+             "sgd": make_jax(n, k, sgd_update)}
     times: dict[str, list[float]] = {name: [] for name in calls}
     for _ in range(repeats):
         for name, c in calls.items():
@@ -123,6 +162,8 @@ def optimizer_free_bound(n: int, k: int, repeats: int, flops: int, roof: float) 
     ups = {name: n * k / statistics.median(v) for name, v in times.items()}
     return {"n": n, "ddpg_updates_per_s": ups["ddpg"], "sgd_updates_per_s": ups["sgd"],
             "ratio": ups["sgd"] / ups["ddpg"],
+            "fused_adam_updates_per_s": ups["fused"], "fused_ratio": ups["fused"] / ups["ddpg"],
+            "fused_roofline_frac": ups["fused"] * flops / 1e9 / roof,
             "sgd_roofline_frac": ups["sgd"] * flops / 1e9 / roof}
 
 
@@ -310,6 +351,9 @@ def main() -> None:
               f"{100 * row['jax_roofline_frac']:>5.0f}% {row['torch_gflops']:>14.1f}")
     bound = optimizer_free_bound(8, 40 // 8 if args.quick else 100 // 8, repeats, flops,
                                  roof["gflops"])
+    print(f"at 8 whales, Adam and the soft update hand-fused per leaf: "
+          f"{bound['fused_adam_updates_per_s']:.1f} updates/s (x{bound['fused_ratio']:.2f}) = "
+          f"{100 * bound['fused_roofline_frac']:.0f}% of the roofline")
     print(f"bound at 8 whales: the same scan with a plain SGD step and no target update "
           f"{bound['sgd_updates_per_s']:.1f} vs {bound['ddpg_updates_per_s']:.1f} updates/s "
           f"(x{bound['ratio']:.2f}) = {100 * bound['sgd_roofline_frac']:.0f}% of the roofline")

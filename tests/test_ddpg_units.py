@@ -173,3 +173,28 @@ def test_config_and_hparams_errors_name_the_field():
         HParams.create([1e-4, 1e-4], [1e-3], [0.9], [1e-3], [64])
     hp = HParams.create(1e-4, 1e-3, 0.99, 1e-3, 63.7)
     assert hp.batch_size.dtype == jnp.int32 and int(hp.batch_size[0]) == 64 and hp.n == 1
+
+
+def test_benchmark_fused_adam_equals_the_optax_update():
+    """benchmarks.ddpg_updates times a hand-fused Adam + soft update against ddpg_update;
+    the comparison only means something if both compute the same update."""
+    from benchmarks.ddpg_updates import fused_update
+    from ddpg_jax.learner import ddpg_update, learner_init
+
+    cfg = DDPGConfig(actor_hidden=(16, 16), critic_hidden=(24, 24), max_batch_size=32,
+                     n_episodes=1)
+    learner = learner_init(jax.random.PRNGKey(0), 29, jnp.float32(1e-3), jnp.float32(1e-2), cfg)
+    batch = _batch(jax.random.PRNGKey(1))
+    args = (jnp.float32(0.99), jnp.float32(0.01), jnp.int32(20), cfg)
+    ref, fused = learner, learner
+    for _ in range(3):
+        ref, c_ref, a_ref = ddpg_update(ref, batch, *args)
+        fused, c_f, a_f = fused_update(fused, batch, *args)
+    np.testing.assert_allclose(c_f, c_ref, rtol=1e-5)
+    assert jax.tree_util.tree_structure(fused) == jax.tree_util.tree_structure(ref)
+    for x, y in zip(jax.tree_util.tree_leaves(fused), jax.tree_util.tree_leaves(ref),
+                    strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5)  # steps are lr = 1e-2
+    moved = jax.tree_util.tree_leaves(jax.tree_util.tree_map(
+        lambda a, b: jnp.max(jnp.abs(a - b)), fused.target_actor, learner.target_actor))
+    assert max(float(m) for m in moved) > 0  # the targets did move
