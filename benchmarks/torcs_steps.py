@@ -1,4 +1,4 @@
-"""Steps per second on real TORCS: plain Python client vs the JAX io_callback env.
+"""Steps per second on real TORCS: plain Python client vs the JAX env (three step paths).
 
     python -m benchmarks.torcs_steps [--quick]
 
@@ -8,12 +8,14 @@ For 1, 2 and 4 instances, with a trivial policy (steer to the axis, throttle to 
 - ``pool``: the host side of the envs (TorcsPool.step: episode rules, auto-reset, faults);
 - ``io_callback``: TorcsBatchEnv.step in a jitted lax.scan (one ordered io_callback per step
   for all cars), compile excluded;
-- ``direct``: the same env with its default host call (torcs_bridge.host_call "direct": the
-  io_callback effect and lowering without io_callback's per-call device_put).
+- ``direct``: the same env with a Python host call per step (torcs_bridge.host_call
+  "direct": the io_callback effect and lowering without io_callback's per-call device_put);
+- ``native``: the same env with its default step (torcs_bridge.native: the exchange, decoding
+  and episode rules in C++ as an XLA FFI call, Python only at episode ends and faults).
 Figures are car-steps per second (instances x steps / s), medians over repeats; the
 io_callback figure is also given as a ratio to the client figure measured in the same run.
 Targets: >= 10,000 steps/s for one instance through the client, >= 80 % of it through
-io_callback. Writes benchmarks/results/torcs_steps.json.
+the env. Writes benchmarks/results/torcs_steps.json.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from torcs_bridge import host_call, paths, protocol, scripted
+from torcs_bridge import host_call, native, paths, protocol, scripted
 from torcs_bridge.batch_env import TorcsBatchEnv
 from torcs_bridge.client import ScrClient
 from torcs_bridge.launcher import RaceConfig, TorcsProcess
@@ -143,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
         runs_all = [("client", client), ("pool", pool), ("io_callback", io)]
         if host_call.DIRECT_AVAILABLE:
             runs_all.append(("direct", bench_env(n, steps, repeats, "direct")))
+        if native.available():
+            runs_all.append(("native", bench_env(n, steps, repeats, "native")))
         row = {"instances": n}
         for name, runs in runs_all:
             row[f"{name}_steps_per_s"] = statistics.median(r[0] for r in runs)
@@ -156,10 +160,12 @@ def main(argv: list[str] | None = None) -> int:
               f" ({row['io_callback_over_client']:.0%} of client); Python CPU us/step: client "
               f"{row['client_cpu_us_per_step']:.0f}, pool {row['pool_cpu_us_per_step']:.0f}, "
               f"io_callback {row['io_callback_cpu_us_per_step']:.0f}", flush=True)
-        if "direct_steps_per_s" in row:
-            print(f"    env with the direct host call (default): {row['direct_steps_per_s']:8.0f}"
-                  f" steps/s ({row['direct_over_client']:.0%} of client), Python CPU us/step "
-                  f"{row['direct_cpu_us_per_step']:.0f}", flush=True)
+        for name, what in (("direct", "a Python host call per step"),
+                           ("native", "the native step (default)")):
+            if f"{name}_steps_per_s" in row:
+                print(f"    env with {what}: {row[f'{name}_steps_per_s']:8.0f} steps/s "
+                      f"({row[f'{name}_over_client']:.0%} of client), Python CPU us/step "
+                      f"{row[f'{name}_cpu_us_per_step']:.0f}", flush=True)
     load1 = os.getloadavg()
     one = next((r for r in rows if r["instances"] == 1), None)
     result = {
@@ -175,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
             "met_io_callback": None if one is None else one["io_callback_over_client"] >= 0.8,
             "met_direct": None if one is None or "direct_over_client" not in one
             else one["direct_over_client"] >= 0.8,
+            "met_native": None if one is None or "native_over_client" not in one
+            else one["native_over_client"] >= 0.8,
         },
         "machine": {
             "cpu_count": os.cpu_count(),

@@ -188,22 +188,11 @@ def build_robot(cache: Path, inc: Path) -> Path:
     return out
 
 
-def native_hash() -> str:
-    """Hash of the native step's sources, build file and the JAX version (its FFI headers)."""
-    import jax
-
-    h = hashlib.sha256(jax.__version__.encode())
-    for f in sorted(paths.NATIVE_SRC.glob("*")):
-        if f.is_file():
-            h.update(f.name.encode() + f.read_bytes())
-    return h.hexdigest()[:16]
-
-
 def build_native(cache: Path) -> Path:
     """make the batched env's native step (an XLA FFI handler) into cache/native/<hash>."""
     import jax
 
-    out = cache / "native" / native_hash()
+    out = cache / "native" / paths.native_hash()
     lib = out / paths.NATIVE_LIB
     if lib.exists():
         return lib
@@ -264,7 +253,7 @@ def install(force: bool = False, keep_source: bool = False) -> dict:
     cache.mkdir(parents=True, exist_ok=True)
     stamp = paths.read_stamp()
     if (not force and paths.installed() and stamp and stamp.get("source_hash") == source_hash()
-            and stamp.get("native_hash") == native_hash()):
+            and stamp.get("native_hash") == paths.native_hash()):
         log(f"already installed ({paths.stamp_path()})")
         return stamp
     if force:
@@ -290,7 +279,7 @@ def install(force: bool = False, keep_source: bool = False) -> dict:
         "torcs_version": _pkg_version("torcs", "Version"),
         "libdir": str(libdir),
         "build": str(build),
-        "native_hash": native_hash(),
+        "native_hash": paths.native_hash(),
         "native_lib": str(native),
         "include": str(inc),
         "verify": check,

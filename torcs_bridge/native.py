@@ -58,7 +58,8 @@ def library() -> ctypes.CDLL | None:
         if _lib is None and _load_error is None:
             path = paths.native_lib()
             if path is None:
-                _load_error = "not built: run python -m torcs_bridge.install"
+                _load_error = ("not built for these sources and this JAX: run python -m "
+                               "torcs_bridge.install")
             else:
                 try:
                     lib = ctypes.CDLL(str(path))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -63,8 +64,22 @@ def track_categories() -> dict[str, str]:
     return out
 
 
+def native_hash() -> str:
+    """Hash of the native step's sources, build file and the JAX version (its FFI headers)."""
+    from importlib.metadata import version
+
+    h = hashlib.sha256(version("jax").encode())
+    for f in sorted(NATIVE_SRC.glob("*")):
+        if f.is_file():
+            h.update(f.name.encode() + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def native_lib() -> Path | None:
-    """The built native env step (torcs_bridge.install), or None when not built."""
+    """The native env step built by torcs_bridge.install from these sources for this JAX,
+    or None."""
     stamp = read_stamp()
-    lib = Path(stamp["native_lib"]) if stamp and stamp.get("native_lib") else None
-    return lib if lib is not None and lib.exists() else None
+    if not stamp or not stamp.get("native_lib") or stamp.get("native_hash") != native_hash():
+        return None
+    lib = Path(stamp["native_lib"])
+    return lib if lib.exists() else None

@@ -86,7 +86,7 @@ def jaxsim_env(track: str, max_steps: int, n: int, purpose: str,
 
 
 def torcs_env(track: str, max_steps: int, n: int, purpose: str) -> tuple[Any, Any]:
-    """Real TORCS (torcs_bridge): n instances behind one io_callback: (benv, env_params)."""
+    """Real TORCS (torcs_bridge): n instances stepped as one batch: (benv, env_params)."""
     import torcs_bridge
 
     return torcs_bridge.make_batch_env(track=track, max_steps=max_steps, n=n, purpose=purpose)
