@@ -8,6 +8,8 @@ A batched env steps N cars at once (one per whale) with shared ``params``:
 ``info["terminal_obs"]`` [N, D] is the observation before any auto-reset (s' for the
 replay buffer) and ``info["distance"]`` [N] the metres advanced this step. ``terminated``
 means no bootstrap (off track, backwards); ``truncated`` (time limit) bootstraps.
+Optional ``info["invalid"]`` [N] bool: an episode that ends with it set is not scored (the
+trainer drops its reward from the fitness and drives another episode in its place).
 """
 
 from __future__ import annotations

@@ -94,8 +94,14 @@ def explore_action(actor: Params, obs: jax.Array, noise: jax.Array, key: jax.Arr
 
 def _update_stats(s: Stats, active: jax.Array, r: jax.Array, done: jax.Array, dist: jax.Array,
                   learned: jax.Array, closs: jax.Array, aloss: jax.Array, diverged_now: jax.Array,
-                  config: DDPGConfig) -> Stats:
-    """Accumulate one step of one whale; record and reset the episode when it ends."""
+                  invalid: jax.Array, config: DDPGConfig) -> Stats:
+    """Accumulate one step of one whale; record and reset the episode when it ends.
+
+    An episode that ends with ``invalid`` (the env's ``info["invalid"]``, e.g. TORCS in
+    SCR-compatible mode after too many client timeouts) is not scored: its reward leaves
+    the fitness again, it is not recorded and does not count towards ``n_episodes`` (the
+    whale drives another one); its steps and updates still count.
+    """
     af = active.astype(jnp.float32)
     lf = learned.astype(jnp.float32)
     s = s.replace(total_reward=s.total_reward + af * r, steps=s.steps + active,
@@ -106,9 +112,13 @@ def _update_stats(s: Stats, active: jax.Array, r: jax.Array, done: jax.Array, di
                   ep_aloss=s.ep_aloss + lf * jnp.where(learned, aloss, 0.0),
                   ep_updates=s.ep_updates + learned)
     end = active & done & ~diverged_now
+    void = end & invalid
+    # a select, so that scored runs keep their floats exactly
+    s = s.replace(total_reward=jnp.where(void, s.total_reward - s.ep_reward, s.total_reward))
+    counted = end & ~void
     n_rec = s.rec_reward.shape[0]
     j = jnp.minimum(s.episodes, n_rec - 1)
-    write = end & (s.episodes < n_rec)
+    write = counted & (s.episodes < n_rec)
     nu = jnp.maximum(s.ep_updates, 1).astype(jnp.float32)
     mean_or_nan = lambda x: jnp.where(s.ep_updates > 0, x / nu, jnp.nan)  # noqa: E731
     put = lambda arr, v: arr.at[j].set(jnp.where(write, v, arr[j]))  # noqa: E731
@@ -118,7 +128,7 @@ def _update_stats(s: Stats, active: jax.Array, r: jax.Array, done: jax.Array, di
         rec_distance=put(s.rec_distance, s.ep_distance),
         rec_closs=put(s.rec_closs, mean_or_nan(s.ep_closs)),
         rec_aloss=put(s.rec_aloss, mean_or_nan(s.ep_aloss)),
-        episodes=s.episodes + end,
+        episodes=s.episodes + counted,
         ep_reward=zero_if(s.ep_reward), ep_steps=zero_if(s.ep_steps),
         ep_distance=zero_if(s.ep_distance), ep_closs=zero_if(s.ep_closs),
         ep_aloss=zero_if(s.ep_aloss), ep_updates=zero_if(s.ep_updates))
@@ -186,9 +196,10 @@ class Trainer:
             new, st.learner)
         diverged_now = learn & ~ok
         done = term | trunc
-        stats = jax.vmap(_update_stats, in_axes=(0,) * 9 + (None,))(
+        invalid = jnp.asarray(info.get("invalid", jnp.zeros_like(done)), bool)
+        stats = jax.vmap(_update_stats, in_axes=(0,) * 10 + (None,))(
             st.stats, active, r, done, jnp.asarray(info["distance"], jnp.float32), keep, cl, al,
-            diverged_now, cfg)
+            diverged_now, invalid, cfg)
         noise = jnp.where(done[:, None], ou_reset(cfg)[None], noise)
         return st.replace(key=key, learner=learner, buffer=buf, noise=noise, obs=obs,
                           env_state=env_state, stats=stats)

@@ -2,13 +2,14 @@
 checkpoint/resume."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import ddpg_jax
 from ddpg_jax import DDPGConfig, HParams
 from ddpg_jax import checkpoint as ck
-from ddpg_jax.probe_envs import BanditEnv, RandomLengthEnv
+from ddpg_jax.probe_envs import BanditEnv, CountdownEnv, RandomLengthEnv
 
 CFG = DDPGConfig(actor_hidden=(16, 16), critic_hidden=(32, 32), buffer_capacity=256,
                  max_batch_size=32, warmup_steps=16, n_episodes=12, chunk_steps=20)
@@ -191,3 +192,43 @@ def test_lane_groups_make_whales_independent_of_the_population(group, chunks):
         for j in range(hi - lo):
             assert _leaves_equal(part.learner, full.learner, j, lo + j), (lo, hi, j)
             assert _leaves_equal(part.stats, full.stats, j, lo + j), (lo, hi, j)
+
+
+class EveryOtherInvalid:
+    """A batched CountdownEnv (reward 1 per step) whose 1st, 3rd, ... episodes end invalid."""
+
+    def __init__(self, horizon: int = 5, flag: bool = True):
+        self.inner = ddpg_jax.vmap_env(CountdownEnv(horizon=horizon, terminal=False))
+        self.flag = flag
+        self.obs_dim, self.action_dim = self.inner.obs_dim, self.inner.action_dim
+
+    def default_params(self):
+        return self.inner.default_params()
+
+    def reset(self, keys, params):
+        obs, st = self.inner.reset(keys, params)
+        return obs, (st, jnp.zeros(keys.shape[0], jnp.int32))
+
+    def step(self, keys, state, actions, params):
+        st, count = state
+        obs, st, r, te, tr, info = self.inner.step(keys, st, actions, params)
+        done = te | tr
+        info = dict(info, invalid=done & (count % 2 == 0) & self.flag)
+        return obs, (st, count + done), r, te, tr, info
+
+
+@pytest.mark.parametrize("flag", [True, False])
+def test_invalid_episodes_are_not_scored_and_are_driven_again(flag):
+    cfg = DDPGConfig(actor_hidden=(8,), critic_hidden=(8, 8), buffer_capacity=64,
+                     max_batch_size=8, warmup_steps=8, n_episodes=3, chunk_steps=64,
+                     max_recorded_episodes=4)
+    env = EveryOtherInvalid(flag=flag)
+    tr = ddpg_jax.make_train(cfg, env, env.default_params())
+    hp = HParams.create([1e-4] * 2, [1e-3] * 2, [0.99] * 2, [1e-3] * 2, [8] * 2)
+    state = tr.run(hp, jax.random.PRNGKey(0))
+    res = tr.results(state)
+    # 3 scored episodes of 5 steps each; with the flag, 3 more (invalid) were driven
+    np.testing.assert_array_equal(res["fitness"], [15.0, 15.0])
+    np.testing.assert_array_equal(res["episode_steps"][:, :3], 5)
+    assert (res["episode_steps"][:, 3] == 0).all()
+    assert (tr.progress(state)["steps"] == (30 if flag else 15)).all()

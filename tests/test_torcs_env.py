@@ -245,3 +245,29 @@ def pool_first_obs(core: np.ndarray) -> np.ndarray:
     from torcs_bridge.pool import raw_obs
 
     return raw_obs(core)[0]
+
+
+def test_scr_mode_invalid_episodes_are_not_scored_by_the_trainer():
+    """SCR-compatible mode without waiting: episodes go invalid on client timeouts; the DDPG
+    trainer drops them from the fitness and the records and drives others in their place."""
+    import ddpg_jax
+    from ddpg_jax import DDPGConfig, HParams
+
+    pool = TorcsPool(1, race=RaceConfig(mode="scr", step_ms=0), prelaunch=False,
+                     max_timeouts=0)
+    benv = TorcsBatchEnv(1, pool=pool)
+    try:
+        params = benv.default_params(track="aalborg", max_steps=40)
+        cfg = DDPGConfig(actor_hidden=(8,), critic_hidden=(8, 8), buffer_capacity=256,
+                         max_batch_size=8, warmup_steps=8, n_episodes=2, max_episode_steps=40,
+                         chunk_steps=100)
+        tr = ddpg_jax.make_train(cfg, benv, params)
+        hp = HParams.create([1e-4], [1e-3], [0.99], [1e-3], [8])
+        state = tr.run(hp, jax.random.PRNGKey(0))
+        res, prog = tr.results(state), tr.progress(state)
+        k = int(prog["episodes"][0])  # scored episodes
+        assert pool.stats.invalid_episodes >= 1
+        assert prog["steps"][0] > res["episode_steps"][0, :k].sum()  # invalid ones were driven
+        assert res["fitness"][0] == pytest.approx(res["episode_reward"][0, :k].sum(), abs=1e-3)
+    finally:
+        benv.close()
