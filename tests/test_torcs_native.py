@@ -201,3 +201,9 @@ def test_native_slot_state_round_trip():
         assert b.history(1) == []
     finally:
         b.close()
+
+
+def test_pool_status_codes_are_natives():
+    from torcs_bridge import pool as pool_mod
+
+    assert pool_mod._NATIVE == native.STATUS

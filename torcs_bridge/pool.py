@@ -47,9 +47,9 @@ PACKED_WIDTH = 2 * CORE_LEN + len(FLAGS)
 _ROW = struct.Struct(f"={PACKED_WIDTH}f")  # one row, packed straight into the f32 output
 _T_COL = 2 * CORE_LEN + FLAGS.index("t")
 _INVALID_COL = 2 * CORE_LEN + FLAGS.index("invalid")
+_NP_COL = 2 * CORE_LEN + FLAGS.index("no_progress_count")
 # torcs_bridge.native.STATUS (not imported here: the pool works without the native library)
 _NATIVE = {"ok": 0, "done": 1, "pending": 2, "over": 3, "undecoded": 4, "not_ready": 5}
-_NP_COL = 2 * CORE_LEN + FLAGS.index("no_progress_count")
 
 
 @dataclass(frozen=True)
