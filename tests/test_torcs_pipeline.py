@@ -27,3 +27,8 @@ def test_smoke_preset_on_real_torcs(tmp_path):
             steps = r["train"]["episode_steps"]
             assert len(steps) == r["train"]["episodes"] and all(s > 0 for s in steps)
             assert r["train"]["status"] == "ok"
+    # what the TORCS processes did is recorded and reported
+    pools = json.loads((run_dir / "result.json").read_text())["torcs_pools"]
+    assert sum(c["episodes"] for c in pools.values()) > 0
+    assert all(c["faults_detected"] == 0 for c in pools.values())
+    assert "## TORCS processes (this session)" in (run_dir / "report.md").read_text()

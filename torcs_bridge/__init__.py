@@ -1,7 +1,7 @@
 """Real TORCS as a backend: our SCR robot (C++, GPL), headless launcher, client and envs.
 
 Install once with ``python -m torcs_bridge.install``. ``make_batch_env`` gives the batched
-functional env (one io_callback for N cars), ``TorcsEnv`` the gymnasium env; see
+functional env (one native step for N cars), ``TorcsEnv`` the gymnasium env; see
 docs/interfaces.md ("Batched env").
 """
 
@@ -15,12 +15,14 @@ for _id, _track in (("Torcs-Aalborg-v0", "aalborg"), ("Torcs-Alpine1-v0", "alpin
     if _id not in _gym.registry:
         _gym.register(_id, entry_point="torcs_bridge.gym_env:TorcsEnv", kwargs={"track": _track})
 
-__all__ = ["TorcsBatchEnv", "TorcsEnv", "TorcsParams", "check_installed", "make_batch_env"]
+__all__ = ["TorcsBatchEnv", "TorcsEnv", "TorcsParams", "check_installed", "make_batch_env",
+           "pool_stats"]
 
 
 def __getattr__(name: str) -> Any:
     # lazy: `python -m torcs_bridge.install` must not import JAX
-    if name in ("TorcsBatchEnv", "TorcsParams", "check_installed", "make_batch_env"):
+    if name in ("TorcsBatchEnv", "TorcsParams", "check_installed", "make_batch_env",
+                "pool_stats"):
         from torcs_bridge import batch_env
 
         return getattr(batch_env, name)

@@ -234,6 +234,14 @@ def make_batch_env(
     return env, env.default_params(track=track, max_steps=max_steps, **rules)
 
 
+def pool_stats() -> dict[str, dict[str, int]]:
+    """The counters (PoolStats) of every pool make_batch_env made in this process, keyed
+    "<purpose>, n=<cars>, <mode>": episodes, launches, faults, retries, cut and invalid
+    episodes."""
+    return {f"{purpose}, n={n}, {mode}": env.pool.stats.as_dict()
+            for (n, purpose, mode, _), env in _ENVS.items()}
+
+
 def check_installed() -> None:
     """Raise RuntimeError naming the fix when TORCS or the robot is missing."""
     if not paths.TORCS_BIN.exists():

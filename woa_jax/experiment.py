@@ -499,6 +499,11 @@ class Experiment:
             "machine": {**self._machine,
                         "load average at report (1/5/15 min)": _loadavg()},
         }
+        if "torcs" in (self.cfg.backend, self.cfg.resolved_validate_backend):
+            import torcs_bridge
+
+            # this process only: with the Ray executor the training pools live on the workers
+            result["torcs_pools"] = torcs_bridge.pool_stats()
         write_artefacts(self.run_dir, result)
         return result
 

@@ -215,6 +215,20 @@ FIGURES = [
 ]
 
 
+def torcs_lines(pools: dict[str, dict[str, int]] | None) -> list[str]:
+    """The report's TORCS section: what each pool of TORCS processes did (faults included)."""
+    if not pools:
+        return []
+    keys = ("episodes", "launches", "faults_detected", "retries", "replayed_steps",
+            "replay_mismatches", "episodes_cut", "invalid_episodes")
+    rows = [[name] + [c.get(k, 0) for k in keys] for name, c in pools.items()]
+    return ["", "## TORCS processes (this session)", "",
+            markdown_table(["pool"] + list(keys), rows).rstrip("\n"),
+            "", "A fault is a TORCS process that died or stopped answering; it is relaunched and "
+            "its episode replayed (`retries`); `episodes_cut` could not be repaired and were "
+            "truncated; `invalid_episodes` (SCR-compatible mode) were not scored."]
+
+
 def write_report(out_dir: Path, result: dict[str, Any]) -> None:
     """Tables, records and report.md in out_dir, from the result dict."""
     h5, r5 = table5(result)
@@ -282,6 +296,7 @@ def report_markdown(result: dict[str, Any], h5, r5, h6, r6,
               "- `result.json`: everything this report is made from",
               ""]
     lines += ["## Seeds", ""] + [f"- {k}: {v}" for k, v in result.get("seeds", {}).items()]
+    lines += torcs_lines(result.get("torcs_pools"))
     lines += ["", "## Versions and machine", ""]
     lines += [f"- {k}: {v}" for k, v in m.items()]
     return "\n".join(lines) + "\n"
