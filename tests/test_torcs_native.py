@@ -207,3 +207,14 @@ def test_pool_status_codes_are_natives():
     from torcs_bridge import pool as pool_mod
 
     assert pool_mod._NATIVE == native.STATUS
+
+
+def test_install_builds_the_native_step_and_drops_stale_builds(tmp_path):
+    from torcs_bridge import install, paths
+
+    stale = tmp_path / "native" / "0123456789abcdef"
+    stale.mkdir(parents=True)
+    (stale / paths.NATIVE_LIB).write_text("an older build")
+    lib = install.build_native(tmp_path)
+    assert lib.exists() and lib.stat().st_size > 10_000
+    assert lib.parent.name == paths.native_hash() and not stale.exists()

@@ -194,11 +194,13 @@ def build_native(cache: Path) -> Path:
 
     out = cache / "native" / paths.native_hash()
     lib = out / paths.NATIVE_LIB
-    if lib.exists():
-        return lib
-    log(f"building the native env step into {out}")
-    run(["make", "-C", str(paths.NATIVE_SRC), f"JAX_INCLUDE={jax.ffi.include_dir()}",
-         f"BUILD_DIR={out}"], "make native step")
+    if not lib.exists():
+        log(f"building the native env step into {out}")
+        run(["make", "-C", str(paths.NATIVE_SRC), f"JAX_INCLUDE={jax.ffi.include_dir()}",
+             f"BUILD_DIR={out}"], "make native step")
+    for old in (cache / "native").iterdir():  # builds of other sources or JAX versions
+        if old != out:
+            shutil.rmtree(old, ignore_errors=True)
     return lib
 
 
