@@ -67,7 +67,7 @@ class TorcsBatchEnv:
         pool: the host pool (default: a new TorcsPool(n)).
         host_call_mode: "native" (the C++ step, Python only where needed), "direct" or
             "io_callback" (a Python host call per step, torcs_bridge.host_call); default
-            ``step_modes()[0]``.
+            ``default_step_mode()``.
     """
 
     obs_dim = sobs.OBS_DIM

@@ -100,7 +100,6 @@ class Bridge:
 
     def __init__(self, n: int) -> None:
         self.lib = _need()
-        self.n = n
         self.handle = int(self.lib.woa_bridge_new(n))
 
     def configure(self, rules: tuple[float, float, float, float], low: object, high: object,

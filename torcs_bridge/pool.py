@@ -383,7 +383,7 @@ class TorcsPool:
         """Slot i's state to the C++ side (no live episode: socket -1)."""
         if self.native is not None:
             s = self.slots[i]
-            fd = s.cli.fileno() if s.cli is not None and self._live(i) else -1
+            fd = s.cli.fileno() if self._live(i) else -1
             self.native.set_slot(i, fd, s.core if s.core else None, s.t, s.no_progress)
             if history:
                 self.native.set_history(i, s.history)
