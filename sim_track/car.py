@@ -14,6 +14,9 @@ Model (per 0.02 s step, semi-implicit Euler), in the car frame (u forward, v to 
   the driven (rear) wheels, cut above ``rev_limit``, limited by rear grip (the excess spins
   the rear wheels); brakes ``brake * brake_decel``; aerodynamic drag ``drag * u^2``, rolling
   resistance ``rolling * g``. The car never reverses (gear >= 1, u >= 0).
+- Surface: ``car_step(..., off_road=True)`` (the env passes |trackPos| > 1 of the previous
+  step) uses ``mu_offroad`` and ``rolling_offroad`` instead of ``mu`` and ``rolling``: the
+  road's asphalt against the grass beside it, scaled as TORCS does (see ``default_car``).
 - Gearbox: automatic, 6 forward gears; shift up above ``shift_up`` x rev limit, down when
   the lower gear would be below ``shift_down`` x rev limit.
 - Engine speed ``omega = max(idle, rear wheel speed * ratio)`` (rad/s); SCR reports
@@ -51,13 +54,34 @@ class CarParams:
     shift_down: jax.Array
     brake_decel: jax.Array
     mu: jax.Array
+    mu_offroad: jax.Array
     downforce: jax.Array
     drag: jax.Array
     rolling: jax.Array
+    rolling_offroad: jax.Array
     slip_tau: jax.Array
     rear_weight: jax.Array
     spin_gain: jax.Array
     yaw_grip: jax.Array
+
+
+# Off-road surface, from TORCS 1.3.7's own data and physics. simuv2's wheel.cpp
+# (SimWheelUpdateForce) multiplies the tyre grip by the surface's "friction" (kFriction) and
+# makes the rolling-resistance force load * "rolling resistance" (kRollRes). Surfaces
+# (Debian torcs-data, /usr/share/games/torcs/):
+# - road: tracks/road/aalborg/aalborg.xml, Main Track surface "asphalt-aa-bw1": friction
+#   1.2, rolling resistance 0.001 (alpine-1.xml's "gasphalt4": the same 1.2 / 0.001);
+# - grass: data/tracks/surfaces.xml "grass": friction 0.4, rolling resistance 0.01, the same
+#   as aalborg.xml's "grass-aa" (its other verges: "grass-2-aa-bw1-l" 0.6 / 0.01, sides of
+#   "asphalt-aa-1-l" 1.2 / 0.001 and curbs "curb-aa-bw-*" 1.4 / 0.0025; alpine-1.xml's
+#   borders "g-grass3-l" 1.0 / 0.005).
+# The JAX car's mu and rolling are its on-asphalt values, so off the road it gets
+# mu * 0.4 / 1.2 and rolling + (0.01 - 0.001) (TORCS's rolling force is linear in kRollRes).
+ROAD_FRICTION, ROAD_ROLLRES = 1.2, 0.001
+GRASS_FRICTION, GRASS_ROLLRES = 0.4, 0.01
+MU, ROLLING = 1.25, 0.015
+MU_OFFROAD = MU * GRASS_FRICTION / ROAD_FRICTION  # 0.4167
+ROLLING_OFFROAD = ROLLING + (GRASS_ROLLRES - ROAD_ROLLRES)  # 0.024
 
 
 def default_car(**overrides: float) -> CarParams:
@@ -67,9 +91,9 @@ def default_car(**overrides: float) -> CarParams:
         mass=1150.0, wheelbase=2.6, half_track=0.8, steer_lock=0.366, wheel_radius=0.33,
         gear_ratios=[3.82 * 4.5, 2.15 * 4.5, 1.56 * 4.5, 1.21 * 4.5, 0.97 * 4.5, 0.8 * 4.5],
         torque_max=500.0, power_max=330_000.0, rev_limit=940.0, idle=94.2,
-        shift_up=0.92, shift_down=0.55, brake_decel=14.0, mu=1.25, downforce=2.2,
-        drag=0.42, rolling=0.015, slip_tau=0.05, rear_weight=0.55, spin_gain=0.4,
-        yaw_grip=1.15,
+        shift_up=0.92, shift_down=0.55, brake_decel=14.0, mu=MU, mu_offroad=MU_OFFROAD,
+        downforce=2.2, drag=0.42, rolling=ROLLING, rolling_offroad=ROLLING_OFFROAD,
+        slip_tau=0.05, rear_weight=0.55, spin_gain=0.4, yaw_grip=1.15,
     )
     unknown = set(overrides) - set(base)
     if unknown:
@@ -113,9 +137,13 @@ def _gear(gear: jax.Array, u: jax.Array, car: CarParams) -> jax.Array:
     return jnp.where(up, gear + 1, jnp.where(down, gear - 1, gear))
 
 
-def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array) -> CarState:
-    """Advance the car by ``dt`` under a clipped action (steer, accel, brake)."""
+def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
+             off_road: jax.Array | bool = False) -> CarState:
+    """Advance the car by ``dt`` under a clipped action (steer, accel, brake); ``off_road``
+    (bool) selects the off-road grip and rolling resistance."""
     steer, accel, brake = action[0], action[1], action[2]
+    mu = jnp.where(off_road, car.mu_offroad, car.mu)
+    rolling = jnp.where(off_road, car.rolling_offroad, car.rolling)
     u, v = st.u, st.v
     gear = _gear(st.gear, u, car)
     ratio = car.gear_ratios[gear - 1]
@@ -124,11 +152,11 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array) -> 
     f_engine = jnp.minimum(car.torque_max * ratio / car.wheel_radius,
                            car.power_max / jnp.maximum(u, 1.0))
     f_engine = jnp.where(omega_drive < car.rev_limit, accel * f_engine, 0.0)
-    a_grip = car.mu * (G + car.downforce * u * u / car.mass)
+    a_grip = mu * (G + car.downforce * u * u / car.mass)
     a_drive_req = f_engine / car.mass
     a_drive = jnp.minimum(a_drive_req, car.rear_weight * a_grip)
     a_brake = jnp.minimum(brake * car.brake_decel, a_grip)
-    a_resist = car.drag * u * u / car.mass + car.rolling * G * (u > 0.0)
+    a_resist = car.drag * u * u / car.mass + rolling * G * (u > 0.0)
     a_long_tyre = jnp.abs(a_drive - a_brake)
     a_lat_max = jnp.sqrt(jnp.maximum(a_grip * a_grip - a_long_tyre * a_long_tyre, 0.0))
 

@@ -9,10 +9,17 @@ Everything is a pure function of arrays: jit it, vmap it over keys, params or tr
 (``stack_params``). ``step`` auto-resets: when ``terminated | truncated`` the returned obs and
 state are a fresh start's; ``info["terminal_obs"]`` is the observation before any reset.
 
-Terminated: off the road (|trackPos| > 1), facing backwards (cos(angle) < 0), or no
-progress (speedX * cos(angle) below ``min_progress_kmh`` for ``no_progress_steps``
-consecutive steps; 0 disables it). Truncated: ``max_steps`` steps reached (and not
-terminated). Starts: at rest, centred, on the start line, or with ``random_start`` on one of
+Episode rules are ``sim_track.rules``' (``default_params(rules="paper" | "reference" |
+an EpisodeRules)``, held as arrays in EnvParams so they may differ per vmapped env).
+Terminated: facing backwards (cos(angle) < 0), no progress (speedX * cos(angle) below
+``min_progress_kmh`` for ``no_progress_steps`` consecutive steps; 0 disables it), and off
+the road (|trackPos| > 1) where ``offroad_ends`` ("paper"). Where it does not
+("reference"), the car drives on off the road, on the off-road surface (lower grip, higher
+rolling resistance: ``sim_track.car``), its rays reading -1, until it is back on the road
+or past ``barrier_track_pos`` (this car has no barriers: that ends the episode,
+``info["barrier"]``). Truncated: ``max_steps`` steps reached (and not terminated).
+
+Starts: at rest, centred, on the start line, or with ``random_start`` on one of
 ``n_starts`` evenly spaced points of the centreline, drawn uniformly at each reset; the
 start observations are precomputed in ``EnvParams`` so a reset costs no ray casting.
 """
@@ -28,6 +35,7 @@ import numpy as np
 from flax import struct
 
 from sim_track import obs as obs_lib
+from sim_track import rules as rules_lib
 from sim_track.car import CarParams, CarState, car_at_rest, car_step, default_car
 from sim_track.sensors import centreline_pose, localise, rangefinders, wrap_angle
 from sim_track.tracks import Track, load_track, pad_track
@@ -46,6 +54,8 @@ class EnvParams:
     max_steps: jax.Array
     min_progress_kmh: jax.Array
     no_progress_steps: jax.Array
+    offroad_ends: jax.Array  # bool
+    barrier_track_pos: jax.Array  # |trackPos| that ends an episode (no barriers here)
     start_seg: jax.Array  # [K]
     start_s: jax.Array  # [K]
     start_pose: jax.Array  # [K, 3] x, y, yaw
@@ -62,6 +72,7 @@ class EnvState:
     t: jax.Array
     no_progress: jax.Array
     distance: jax.Array  # metres raced along the centreline this episode
+    off_road: jax.Array  # bool: |trackPos| > 1 after the last step (the surface of the next)
 
 
 @struct.dataclass
@@ -106,7 +117,7 @@ def _start_state(params: EnvParams, k: jax.Array) -> EnvState:
     z = jnp.zeros((), jnp.int32)
     return EnvState(car=car_at_rest(pose[0], pose[1], pose[2], params.car),
                     seg=params.start_seg[k], s=params.start_s[k], t=z, no_progress=z,
-                    distance=jnp.zeros((), jnp.float32))
+                    distance=jnp.zeros((), jnp.float32), off_road=jnp.zeros((), bool))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,27 +134,39 @@ class SimTrackEnv:
         random_start: bool = False,
         n_starts: int = 64,
         rangefinder_angles_deg: Any = obs_lib.DEFAULT_RANGEFINDER_ANGLES_DEG,
-        min_progress_kmh: float = 5.0,
-        no_progress_steps: int = 100,
+        min_progress_kmh: float | None = None,
+        no_progress_steps: int | None = None,
         dt: float = 0.02,
         car: CarParams | None = None,
+        rules: str | rules_lib.EpisodeRules = "paper",
+        offroad_ends: bool | None = None,
+        barrier_track_pos: float | None = None,
     ) -> EnvParams:
-        """Build EnvParams (host side, once): track by name/path or a :class:`Track`."""
+        """Build EnvParams (host side, once): track by name/path or a :class:`Track`.
+
+        ``rules``: a rule-set name of ``sim_track.rules.RULE_SETS`` ("paper", the default,
+        or "reference") or an EpisodeRules; ``max_steps`` and the rule keywords given (not
+        None) replace its fields.
+        """
         trk = load_track(track) if isinstance(track, str) else track
         angles = np.asarray(rangefinder_angles_deg, dtype=np.float64)
         if angles.ndim != 1 or np.any(np.abs(angles) > 90.0):
             raise ValueError("rangefinder_angles_deg: a 1-D sequence of angles in [-90, 90] "
                              f"degrees, got {angles!r}")
-        if n_starts < 1 or max_steps < 1:
-            raise ValueError(f"n_starts and max_steps must be >= 1, got {n_starts}, "
-                             f"{max_steps}")
+        if n_starts < 1:
+            raise ValueError(f"n_starts must be >= 1, got {n_starts}")
+        r = rules_lib.rules(rules, max_steps=max_steps, min_progress_kmh=min_progress_kmh,
+                            no_progress_steps=no_progress_steps, offroad_ends=offroad_ends,
+                            barrier_track_pos=barrier_track_pos)
         car = default_car() if car is None else car
         f = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
         params = EnvParams(
             track=trk, car=car, rangefinder_angles=f(np.radians(angles)), dt=f(dt),
-            max_steps=jnp.asarray(max_steps, jnp.int32),
-            min_progress_kmh=f(min_progress_kmh),
-            no_progress_steps=jnp.asarray(no_progress_steps, jnp.int32),
+            max_steps=jnp.asarray(r.max_steps, jnp.int32),
+            min_progress_kmh=f(r.min_progress_kmh),
+            no_progress_steps=jnp.asarray(r.no_progress_steps, jnp.int32),
+            offroad_ends=jnp.asarray(r.offroad_ends, bool),
+            barrier_track_pos=f(r.barrier_track_pos),
             start_seg=jnp.zeros((n_starts,), jnp.int32), start_s=jnp.zeros((n_starts,)),
             start_pose=jnp.zeros((n_starts, 3)),
             start_obs=jnp.zeros((n_starts, obs_lib.OBS_DIM)),
@@ -160,27 +183,26 @@ class SimTrackEnv:
              ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, dict]:
         """One 0.02 s step with auto-reset; see the module docstring."""
         a = obs_lib.clip_action(jnp.asarray(action, jnp.float32), xp=jnp)
-        car = car_step(state.car, a, params.car, params.dt)
+        car = car_step(state.car, a, params.car, params.dt, state.off_road)
         sn = read_sensors(params.track, car, state.seg, params.rangefinder_angles)
         obs = sensors_obs(sn)
         half = 0.5 * params.track.length
         ds = (sn.s - state.s + half) % params.track.length - half
-        progress = sn.speed_x * jnp.cos(sn.angle)
-        no_prog = jnp.where(progress < params.min_progress_kmh, state.no_progress + 1, 0)
-        off = jnp.abs(sn.track_pos) > 1.0
-        backwards = jnp.cos(sn.angle) < 0.0
-        stuck = (params.no_progress_steps > 0) & (no_prog >= params.no_progress_steps)
-        terminated = off | backwards | stuck
+        ended, off, backwards, stuck, no_prog = rules_lib.check(
+            sn.track_pos, sn.angle, sn.speed_x, state.no_progress, params, xp=jnp)
+        barrier = rules_lib.past_barrier(sn.track_pos, params, xp=jnp)
+        terminated = ended | barrier
         t = state.t + 1
         truncated = (t >= params.max_steps) & ~terminated
         reward = obs_lib.reward(sn.speed_x, sn.angle, sn.track_pos, xp=jnp)
         nxt = EnvState(car=car, seg=sn.seg, s=sn.s, t=t, no_progress=no_prog,
-                       distance=state.distance + ds)
+                       distance=state.distance + ds, off_road=off)
         obs_reset, st_reset = self.reset(key, params)
         done = terminated | truncated
         state_out = jax.tree.map(lambda r, n: jnp.where(done, r, n), st_reset, nxt)
         info = {"terminal_obs": obs, "distance": ds, "distance_raced": nxt.distance,
-                "off_track": off, "backwards": backwards, "no_progress": stuck}
+                "off_track": off, "backwards": backwards, "no_progress": stuck,
+                "barrier": barrier}
         return (jnp.where(done, obs_reset, obs), state_out, reward.astype(jnp.float32),
                 terminated, truncated, info)
 
