@@ -30,24 +30,30 @@ import numpy as np
 from flax import struct
 
 from sim_track import obs as sobs
+from sim_track import rules as srules
+from sim_track.rules import BARRIER_TRACK_POS, EpisodeRules
 from torcs_bridge import native, paths
 from torcs_bridge.host_call import DIRECT_AVAILABLE, MODE_ENV, MODES, default_mode, host_call
 from torcs_bridge.launcher import RaceConfig
-from torcs_bridge.pool import PACKED_WIDTH, EpisodeRules, TorcsPool, raw_obs, unpack
+from torcs_bridge.pool import PACKED_WIDTH, TorcsPool, raw_obs, unpack
 
 
 @struct.dataclass
 class TorcsParams:
-    """Track and episode rules, all static (part of the jit cache key)."""
+    """Track and episode rules (``sim_track.rules.EpisodeRules``' fields), all static (part
+    of the jit cache key)."""
 
     track: str = struct.field(pytree_node=False, default="aalborg")
     max_steps: int = struct.field(pytree_node=False, default=10_000)
     min_progress_kmh: float = struct.field(pytree_node=False, default=5.0)
     no_progress_steps: int = struct.field(pytree_node=False, default=100)
+    offroad_ends: bool = struct.field(pytree_node=False, default=True)
+    barrier_track_pos: float = struct.field(pytree_node=False, default=BARRIER_TRACK_POS)
 
     def rules(self) -> EpisodeRules:
         """The host-side rules."""
-        return EpisodeRules(self.max_steps, self.min_progress_kmh, self.no_progress_steps)
+        return EpisodeRules(self.max_steps, self.min_progress_kmh, self.no_progress_steps,
+                            self.offroad_ends, self.barrier_track_pos)
 
 
 @struct.dataclass
@@ -95,15 +101,23 @@ class TorcsBatchEnv:
         self,
         track: str = "aalborg",
         max_steps: int = 10_000,
-        min_progress_kmh: float = 5.0,
-        no_progress_steps: int = 100,
+        min_progress_kmh: float | None = None,
+        no_progress_steps: int | None = None,
+        rules: str | EpisodeRules = "paper",
+        offroad_ends: bool | None = None,
     ) -> TorcsParams:
-        """Validated TorcsParams for an installed track."""
+        """Validated TorcsParams for an installed track.
+
+        ``rules``: a rule-set name of ``sim_track.rules.RULE_SETS`` ("paper", "reference")
+        or an EpisodeRules; ``max_steps`` and the other keywords given (not None) replace
+        its fields.
+        """
         tracks = paths.track_categories()
         if track not in tracks:
             raise ValueError(f"track: {track!r} is not installed; allowed {sorted(tracks)}")
-        EpisodeRules(max_steps, min_progress_kmh, no_progress_steps)
-        return TorcsParams(track, int(max_steps), float(min_progress_kmh), int(no_progress_steps))
+        r = srules.rules(rules, max_steps=max_steps, min_progress_kmh=min_progress_kmh,
+                         no_progress_steps=no_progress_steps, offroad_ends=offroad_ends)
+        return TorcsParams(track, **{k: getattr(r, k) for k in srules.FIELDS})
 
     def _check_n(self, keys: jax.Array, what: str) -> None:
         if keys.shape[0] != self.n:
@@ -221,7 +235,9 @@ def make_batch_env(
         purpose: pool key, e.g. "train" or "validate".
         mode: robot timing, "lockstep" (reproducible) or "scr" (SCR-compatible).
         prelaunch: keep a spare TORCS process per car started ahead.
-        **rules: min_progress_kmh, no_progress_steps (sim_track's defaults).
+        **rules: ``rules`` (a rule-set name of ``sim_track.rules.RULE_SETS``, default
+            "paper", or an EpisodeRules) and field overrides (min_progress_kmh,
+            no_progress_steps, offroad_ends); see ``TorcsBatchEnv.default_params``.
     """
     check_installed()
     key = (int(n), purpose, mode, bool(prelaunch))

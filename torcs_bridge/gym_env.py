@@ -1,7 +1,9 @@
 """A gymnasium env on real TORCS: ``TorcsEnv`` (``Torcs-Aalborg-v0``, ``Torcs-Alpine1-v0``).
 
-Observation, reward and termination are sim_track's (``sim_track.obs``; off the road,
-backwards, no progress; truncated at ``max_steps``). Action: (steer, accel, brake) in
+Observation, reward and episode rules are sim_track's (``sim_track.obs``,
+``sim_track.rules``: ``rules="paper"`` ends an episode off the road, backwards or without
+progress; ``rules="reference"`` only backwards, the barriers holding the car; truncated at
+``max_steps``). Action: (steer, accel, brake) in
 [-1, 1] x [0, 1] x [0, 1]; gears are shifted automatically by speed. One TORCS process per
 episode; ``reset`` ends the current one and starts the next (its seed is accepted and
 unused: TORCS starts on the grid and is deterministic).
@@ -15,8 +17,10 @@ import gymnasium as gym
 import numpy as np
 
 from sim_track import obs as sobs
+from sim_track import rules as srules
+from sim_track.rules import EpisodeRules
 from torcs_bridge.launcher import RaceConfig
-from torcs_bridge.pool import EpisodeRules, TorcsPool, raw_obs
+from torcs_bridge.pool import TorcsPool, raw_obs
 
 
 class TorcsEnv(gym.Env):
@@ -26,7 +30,10 @@ class TorcsEnv(gym.Env):
         track: installed track ("aalborg", "alpine-1", ...).
         max_steps: truncation step count.
         mode: robot timing, "lockstep" or "scr".
-        min_progress_kmh, no_progress_steps: the no-progress rule (sim_track's defaults).
+        min_progress_kmh, no_progress_steps: the no-progress rule (None: the rule set's).
+        rules: a rule-set name of ``sim_track.rules.RULE_SETS`` ("paper", "reference") or
+            an EpisodeRules; the keywords above that are given replace its fields.
+        offroad_ends: whether off the road ends the episode (None: the rule set's).
     """
 
     metadata = {"render_modes": []}
@@ -36,12 +43,16 @@ class TorcsEnv(gym.Env):
         track: str = "aalborg",
         max_steps: int = 10_000,
         mode: str = "lockstep",
-        min_progress_kmh: float = 5.0,
-        no_progress_steps: int = 100,
+        min_progress_kmh: float | None = None,
+        no_progress_steps: int | None = None,
         prelaunch: bool = True,
+        rules: str | EpisodeRules = "paper",
+        offroad_ends: bool | None = None,
     ) -> None:
         self.track = track
-        self.rules = EpisodeRules(max_steps, min_progress_kmh, no_progress_steps)
+        self.rules = srules.rules(rules, max_steps=max_steps, min_progress_kmh=min_progress_kmh,
+                                  no_progress_steps=no_progress_steps,
+                                  offroad_ends=offroad_ends)
         # finite bounds far outside anything a car on (or just off) the road reports
         self.observation_space = gym.spaces.Box(-1e3, 1e3, (sobs.OBS_DIM,), np.float32)
         self.action_space = gym.spaces.Box(sobs.ACTION_LOW, sobs.ACTION_HIGH, dtype=np.float32)

@@ -102,12 +102,13 @@ class Bridge:
         self.lib = _need()
         self.handle = int(self.lib.woa_bridge_new(n))
 
-    def configure(self, rules: tuple[float, float, float, float], low: object, high: object,
-                  gear_up: tuple[float, ...], wait_s: float, config: int) -> None:
-        """Episode rules (max_steps, min_progress_kmh, no_progress_steps, max_timeouts),
-        action bounds, gear thresholds, how long a step waits before leaving a car to
-        Python, and the id of the (track, rules) of the reset (``config_id``); a step
-        with another id leaves the whole step to Python, which raises the mismatch."""
+    def configure(self, rules: tuple[float, float, float, float, bool], low: object,
+                  high: object, gear_up: tuple[float, ...], wait_s: float, config: int) -> None:
+        """Episode rules (max_steps, min_progress_kmh, no_progress_steps, max_timeouts,
+        offroad_ends: the fields of sim_track.rules.EpisodeRules the step applies), action
+        bounds, gear thresholds, how long a step waits before leaving a car to Python, and
+        the id of the (track, rules) of the reset (``config_id``); a step with another id
+        leaves the whole step to Python, which raises the mismatch."""
         self.lib.woa_bridge_configure(self.handle, _doubles(rules), _doubles(low),
                                       _doubles(high), _doubles(gear_up), float(wait_s),
                                       int(config))
@@ -173,7 +174,11 @@ def _call(n: int, width: int):
 
 
 def config_id(track: str, rules: object) -> int:
-    """A stable id of a (track, episode rules) pair, checked by every native step."""
+    """A stable id of a (track, episode rules) pair, checked by every native step.
+
+    It hashes the repr of the rules, i.e. every field of sim_track.rules.EpisodeRules
+    (offroad_ends and barrier_track_pos included), so rules differing in any field differ.
+    """
     return zlib.crc32(repr((track, rules)).encode()) & 0x7FFFFFFF
 
 

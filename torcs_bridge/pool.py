@@ -1,10 +1,12 @@
 """Host side of the TORCS envs: N slots, one TORCS process per episode, NumPy only.
 
 Each slot drives one car. An episode is one TORCS process (the race starts, our robot
-identifies the client, meta=1 ends it). Episode rules are sim_track's: terminated when off
-the road (|trackPos| > 1), facing backwards (cos(angle) < 0) or without progress
-(speedX*cos(angle) < min_progress_kmh for no_progress_steps steps); truncated at max_steps
-or when TORCS ends the race by itself (the lap-time rule, the lap count).
+identifies the client, meta=1 ends it). Episode rules are ``sim_track.rules``' (an
+``EpisodeRules``, e.g. the "paper" or "reference" set): terminated when facing backwards
+(cos(angle) < 0), without progress (speedX*cos(angle) < min_progress_kmh for
+no_progress_steps steps) or, where ``offroad_ends``, off the road (|trackPos| > 1; else
+TORCS's own barriers hold the car and the episode goes on); truncated at max_steps or when
+TORCS ends the race by itself (the lap-time rule, the lap count).
 
 Faults: a TORCS process that dies or stops answering mid-episode is relaunched and the
 episode's actions are replayed (TORCS is deterministic in lockstep mode, and the replayed
@@ -21,7 +23,6 @@ from __future__ import annotations
 
 import atexit
 import functools
-import math
 import struct
 import weakref
 from dataclasses import dataclass, field, replace
@@ -30,6 +31,8 @@ from typing import Any
 import numpy as np
 
 from sim_track import obs as sobs
+from sim_track import rules as srules
+from sim_track.rules import EpisodeRules
 from torcs_bridge import client, paths, protocol, scripted
 from torcs_bridge.client import EpisodeOver, ScrClient, TorcsDied, TorcsTimeout
 from torcs_bridge.launcher import RaceConfig, Reaper, TorcsError, TorcsProcess
@@ -49,22 +52,8 @@ _T_COL = 2 * CORE_LEN + FLAGS.index("t")
 _INVALID_COL = 2 * CORE_LEN + FLAGS.index("invalid")
 _NP_COL = 2 * CORE_LEN + FLAGS.index("no_progress_count")
 # torcs_bridge.native.STATUS (not imported here: the pool works without the native library)
+_check = srules.check  # on plain floats (srules.PY, libm's cos as the C++ step)
 _NATIVE = {"ok": 0, "done": 1, "pending": 2, "over": 3, "undecoded": 4, "not_ready": 5}
-
-
-@dataclass(frozen=True)
-class EpisodeRules:
-    """Termination and truncation rules (sim_track's defaults)."""
-
-    max_steps: int = 10_000
-    min_progress_kmh: float = 5.0
-    no_progress_steps: int = 100
-
-    def __post_init__(self) -> None:
-        if self.max_steps < 1:
-            raise ValueError(f"max_steps: must be >= 1, got {self.max_steps}")
-        if self.no_progress_steps < 0:
-            raise ValueError(f"no_progress_steps: must be >= 0, got {self.no_progress_steps}")
 
 
 @dataclass
@@ -264,8 +253,11 @@ class TorcsPool:
         return None
 
     # ---- the env API -----------------------------------------------------------------------
-    def reset(self, track: str, rules: EpisodeRules) -> np.ndarray:
-        """End every episode, start N new ones on ``track``: raw core values [N, CORE_LEN]."""
+    def reset(self, track: str, rules: EpisodeRules | str) -> np.ndarray:
+        """End every episode, start N new ones on ``track`` under ``rules`` (an
+        EpisodeRules or a rule-set name, ``sim_track.rules``): raw core values [N, CORE_LEN].
+        """
+        rules = srules.rules(rules)
         if track not in paths.track_categories():
             raise ValueError(f"track: {track!r} is not installed; allowed "
                              f"{sorted(paths.track_categories())}")
@@ -338,12 +330,8 @@ class TorcsPool:
         """Car i's counters, episode rules and packed row after a step; True if it ended."""
         s, r = self.slots[i], self.rules
         c = s.core
-        cos_a = math.cos(c[0])
-        s.no_progress = s.no_progress + 1 if c[21] * cos_a < r.min_progress_kmh else 0
+        term, off, back, stuck, s.no_progress = _check(c[20], c[0], c[21], s.no_progress, r)
         s.t += 1
-        off, back = abs(c[20]) > 1.0, cos_a < 0.0
-        stuck = r.no_progress_steps > 0 and s.no_progress >= r.no_progress_steps
-        term = off or back or stuck
         invalid = c[TIMEOUTS] > self.max_timeouts
         trunc = (s.t >= r.max_steps or cut or invalid) and not term
         _ROW.pack_into(out, i * _ROW.size, *c, *c, term, trunc, s.t, s.no_progress,
@@ -368,7 +356,8 @@ class TorcsPool:
         if self.native is not None:
             r = self.rules
             self.native.configure(
-                (r.max_steps, r.min_progress_kmh, r.no_progress_steps, self.max_timeouts),
+                (r.max_steps, r.min_progress_kmh, r.no_progress_steps, self.max_timeouts,
+                 r.offroad_ends),
                 _ACTION_LOW, _ACTION_HIGH, protocol.GEAR_UP_KMH, client.POLL_S,
                 self.native_config(self.track, r))
 

@@ -55,6 +55,7 @@ struct Slot {
 struct Bridge {
   std::vector<Slot> slots;
   double max_steps = 10000, min_progress_kmh = 5, no_progress_steps = 100, max_timeouts = 0;
+  bool offroad_ends = true;  // |trackPos| > 1 ends the episode (sim_track.rules)
   double lo[3] = {-1, 0, 0}, hi[3] = {1, 1, 1};
   double gear_up[5] = {50, 80, 110, 140, 170};
   double wait_s = 0.05;
@@ -203,7 +204,8 @@ Status receive(const Bridge& b, Slot* s, std::vector<char>& buf) {
   }
 }
 
-// TorcsPool._row for a received message: counters, rules and the f32 row; true when done.
+// TorcsPool._row for a received message: counters, rules (sim_track.rules.check) and the
+// f32 row; true when done.
 bool write_row(const Bridge& b, Slot* s, double prev_dist, float* row) {
   const double* c = s->core;
   double cos_a = std::cos(c[kAngle]);
@@ -211,7 +213,7 @@ bool write_row(const Bridge& b, Slot* s, double prev_dist, float* row) {
   s->t += 1;
   bool off = std::fabs(c[kTrackPos]) > 1.0, back = cos_a < 0.0;
   bool stuck = b.no_progress_steps > 0 && s->no_progress >= b.no_progress_steps;
-  bool term = off || back || stuck;
+  bool term = (off && b.offroad_ends) || back || stuck;
   bool invalid = c[kTimeouts] > b.max_timeouts;
   bool trunc = (s->t >= b.max_steps || invalid) && !term;
   for (int j = 0; j < kCoreLen; ++j) row[j] = row[kCoreLen + j] = static_cast<float>(c[j]);
@@ -311,6 +313,7 @@ int woa_bridge_configure(int64_t h, const double* rules, const double* lo, const
   b->min_progress_kmh = rules[1];
   b->no_progress_steps = rules[2];
   b->max_timeouts = rules[3];
+  b->offroad_ends = rules[4] != 0.0;
   for (int j = 0; j < 3; ++j) b->lo[j] = lo[j], b->hi[j] = hi[j];
   for (int j = 0; j < 5; ++j) b->gear_up[j] = gear_up[j];
   b->wait_s = wait_s;
