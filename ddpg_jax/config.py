@@ -10,6 +10,8 @@ import numpy as np
 from flax import struct
 
 HEADS = ("tanh", "sigmoid", "linear")
+NOISE_KINDS = ("ou", "annealed", "none")  # see ddpg_jax.noise
+WARMUP_ACTIONS = ("policy", "uniform")
 
 # Ornstein-Uhlenbeck defaults, per action dimension (steer, accel, brake).
 # Default: the standard process of Lillicrap et al. 2016 (the paper's reference [14], whose
@@ -91,7 +93,8 @@ class DDPGConfig:
     actor_hidden: tuple[int, ...] = (300, 300)      # Table 3
     critic_hidden: tuple[int, int] = (600, 600)     # Table 3; the action enters layer 2
     actor_heads: tuple[str, ...] = ("tanh", "sigmoid", "sigmoid")  # steer, accel, brake
-    final_init: float = 3e-3                        # output layers U[-3e-3, 3e-3] (Table 3)
+    final_init: float | str = 3e-3                  # output layers U[-3e-3, 3e-3] (Table 3);
+    #                                                 "fan_in": U[+-1/sqrt(fan_in)] (PyTorch's)
     action_low: tuple[float, ...] = (-1.0, 0.0, 0.0)
     action_high: tuple[float, ...] = (1.0, 1.0, 1.0)
     buffer_capacity: int = 100_000
@@ -101,6 +104,11 @@ class DDPGConfig:
     ou_mu: tuple[float, ...] = OU_LILLICRAP["ou_mu"]
     ou_sigma: tuple[float, ...] = OU_LILLICRAP["ou_sigma"]
     ou_dt: float = 1.0
+    noise: str = "ou"                               # ou | annealed | none (ddpg_jax.noise)
+    explore_steps: int | None = None                # eps 1 -> 0 over these steps; None: 1
+    stochastic_brake: float = 0.0                   # annealed: P(brake explored as below)
+    brake_explore: tuple[float, float, float] = (1.0, 0.2, 0.1)  # its (theta, mu, sigma)
+    warmup_actions: str = "policy"                  # policy (+ noise) | uniform (as SB3)
     n_episodes: int | None = 100
     max_episode_steps: int | None = None            # expected env cap; checked if env has it
     total_steps: int | None = None
@@ -120,7 +128,7 @@ class DDPGConfig:
             if int(getattr(self, f)) < 1:
                 bad(f, "an integer >= 1")
         for f in ("n_episodes", "total_steps", "max_recorded_episodes", "max_episode_steps",
-                  "lane_group"):
+                  "lane_group", "explore_steps"):
             v = getattr(self, f)
             if v is not None and int(v) < 1:
                 bad(f, "None or an integer >= 1")
@@ -130,6 +138,20 @@ class DDPGConfig:
             bad("critic_hidden", "two widths (the action enters the second layer)")
         if not self.actor_hidden or min(self.actor_hidden) < 1 or min(self.critic_hidden) < 1:
             bad("actor_hidden", "non-empty tuples of widths >= 1")
+        if self.noise not in NOISE_KINDS:
+            bad("noise", " | ".join(NOISE_KINDS))
+        if self.warmup_actions not in WARMUP_ACTIONS:
+            bad("warmup_actions", " | ".join(WARMUP_ACTIONS))
+        if not 0.0 <= self.stochastic_brake <= 1.0:
+            bad("stochastic_brake", "a probability in [0, 1]")
+        if self.stochastic_brake > 0.0 and self.noise != "annealed":
+            bad("stochastic_brake", "0 unless noise='annealed'")
+        if len(self.brake_explore) != 3:
+            bad("brake_explore", "three values (theta, mu, sigma)")
+        if self.final_init != "fan_in" and not (
+                isinstance(self.final_init, int | float) and self.final_init > 0.0):
+            bad("final_init", "a float > 0 (half-width of the output layers' uniform init) "
+                "or 'fan_in'")
         for h in self.actor_heads:
             if h not in HEADS:
                 bad("actor_heads", f"a tuple of {HEADS}")

@@ -12,15 +12,24 @@ import numpy as np
 from ddpg_jax.config import DDPGConfig
 from ddpg_jax.env_api import BatchEnv
 from ddpg_jax.networks import Params, actor_apply
+from ddpg_jax.noise import behaviour_mean
 from ddpg_jax.train import _to_raw_keys
 
 
 @functools.lru_cache(maxsize=32)
 def _make_eval(benv: BatchEnv, config: DDPGConfig, n_episodes: int,
-               max_total_steps: int | None) -> Any:
-    """A jitted evaluation loop, cached per (env, config, K, step cap)."""
+               max_total_steps: int | None, with_eps: bool = False) -> Any:
+    """A jitted evaluation loop, cached per (env, config, K, step cap, eps or not)."""
+    low, high = jnp.asarray(config.action_low), jnp.asarray(config.action_high)
 
-    def run(keys: jax.Array, actor: Params, env_params: Any) -> dict[str, jax.Array]:
+    def policy(actor: Params, obs: jax.Array, eps: jax.Array) -> jax.Array:
+        a = actor_apply(actor, obs, config)
+        if not with_eps:
+            return a
+        return jnp.clip(behaviour_mean(a, eps, config), low, high)
+
+    def run(keys: jax.Array, actor: Params, env_params: Any, eps: jax.Array
+            ) -> dict[str, jax.Array]:
         n = keys.shape[0]
         ks = jax.vmap(jax.random.split)(keys)
         obs, env_state = benv.reset(ks[:, 0], env_params)
@@ -37,7 +46,7 @@ def _make_eval(benv: BatchEnv, config: DDPGConfig, n_episodes: int,
         def body(c: dict) -> dict:
             kk = jax.vmap(jax.random.split)(c["key"])
             active = c["ep"] < n_episodes
-            a = jax.vmap(actor_apply, in_axes=(0, 0, None))(actor, c["obs"], config)
+            a = jax.vmap(policy)(actor, c["obs"], eps)
             a = jnp.where(active[:, None], a, jnp.zeros_like(a))
             obs, env_state, r, term, trunc, info = benv.step(kk[:, 1], c["env_state"], a,
                                                              env_params)
@@ -68,8 +77,13 @@ def _make_eval(benv: BatchEnv, config: DDPGConfig, n_episodes: int,
 
 def evaluate(key: jax.Array, benv: BatchEnv, env_params: Any, actor: Params,
              config: DDPGConfig, n_episodes: int = 10,
-             max_total_steps: int | None = None) -> dict[str, np.ndarray]:
+             max_total_steps: int | None = None, explore_eps: Any = None
+             ) -> dict[str, np.ndarray]:
     """Run N greedy actors (leading axis N on ``actor``) for K episodes each, no noise.
+
+    With ``explore_eps`` (a scalar or [N]) each agent runs instead the noise-free part of its
+    behaviour policy at that eps (``ddpg_jax.noise.behaviour_mean``; ``Trainer.explore_eps``
+    gives a trained state's), the policy its training converged to; at eps 0, the actor.
 
     Episodes end by the env's own terminated/truncated (e.g. Alpine-1 with max_steps 10,000,
     as in the paper's Section 5.4).
@@ -89,8 +103,10 @@ def evaluate(key: jax.Array, benv: BatchEnv, env_params: Any, actor: Params,
         raise ValueError(f"evaluate: n_episodes={n_episodes}; allowed: an integer >= 1")
     n = int(jax.tree_util.tree_leaves(actor)[0].shape[0])
     keys = _to_raw_keys(key, n)
-    out = jax.device_get(_make_eval(benv, config, int(n_episodes), max_total_steps)(
-        keys, actor, env_params))
+    eps = jnp.broadcast_to(jnp.asarray(0.0 if explore_eps is None else explore_eps,
+                                       jnp.float32), (n,))
+    run = _make_eval(benv, config, int(n_episodes), max_total_steps, explore_eps is not None)
+    out = jax.device_get(run(keys, actor, env_params, eps))
     out = {k: np.asarray(v) for k, v in out.items()}
     out["episode_mask"] = np.arange(n_episodes)[None] < out["episodes"][:, None]
     steps = np.maximum(out["episode_steps"], 1)

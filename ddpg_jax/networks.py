@@ -3,7 +3,7 @@
 Actor: obs -> 300 -> 300 -> action, steer through tanh, accel and brake through sigmoid.
 Critic: obs -> 600 -> [600 with the action entering here] -> Q.
 Hidden layers use the fan-in uniform init of Lillicrap et al. (U[-1/sqrt(f), 1/sqrt(f)]);
-output layers U[-3e-3, 3e-3] (Table 3).
+output layers U[-3e-3, 3e-3] (Table 3), or ``DDPGConfig.final_init``.
 """
 
 from __future__ import annotations
@@ -26,12 +26,17 @@ def _dense(key: jax.Array, n_in: int, n_out: int, scale: float | None = None) ->
             "b": jax.random.uniform(kb, (n_out,), jnp.float32, -s, s)}
 
 
+def _final_scale(config: DDPGConfig) -> float | None:
+    """The output layers' init half-width (None: fan-in, as PyTorch's default)."""
+    return None if config.final_init == "fan_in" else float(config.final_init)
+
+
 def init_actor(key: jax.Array, obs_dim: int, config: DDPGConfig) -> Params:
     """Actor parameters: hidden layers h0, h1, ..., output layer out."""
     sizes = (obs_dim, *config.actor_hidden)
     keys = jax.random.split(key, len(sizes))
     p = {f"h{i}": _dense(keys[i], sizes[i], sizes[i + 1]) for i in range(len(sizes) - 1)}
-    p["out"] = _dense(keys[-1], sizes[-1], config.action_dim, config.final_init)
+    p["out"] = _dense(keys[-1], sizes[-1], config.action_dim, _final_scale(config))
     return p
 
 
@@ -44,7 +49,7 @@ def init_critic(key: jax.Array, obs_dim: int, config: DDPGConfig) -> Params:
     wa = jax.random.uniform(k2, (config.action_dim, h1), jnp.float32,
                             -1.0 / fan1**0.5, 1.0 / fan1**0.5)
     return {"h0": _dense(k0, obs_dim, h0), "h1": l1, "a1": {"w": wa},
-            "out": _dense(k3, h1, 1, config.final_init)}
+            "out": _dense(k3, h1, 1, _final_scale(config))}
 
 
 def _heads(x: jax.Array, heads: tuple[str, ...]) -> jax.Array:

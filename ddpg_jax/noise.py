@@ -1,4 +1,24 @@
-"""Ornstein-Uhlenbeck exploration noise, one process per action dimension."""
+"""Exploration: the behaviour policy a_t = mu(s_t) + N_t (Algorithm 3, line 14), three kinds.
+
+``DDPGConfig.noise`` picks the kind; every kind is scaled by ``eps``, which falls linearly
+from 1 to 0 over ``DDPGConfig.explore_steps`` env steps of the whale (None: eps = 1 always):
+
+- ``"ou"``: an Ornstein-Uhlenbeck state x_t (Lillicrap et al. 2016, Sec. 7: theta 0.15,
+  sigma 0.2) added to the actor's output, a_t = mu(s_t) + eps x_t; a fresh process
+  (x_0 = ou_mu) every episode.
+- ``"annealed"``: the form of the DDPG-on-TORCS reference code (yanpanlau/DDPG-Keras-Torcs,
+  ddpg.py; the paper's ref. 45), applied to the action itself:
+  a_t = a + eps (theta (mu - a) + sigma N(0, 1)) with a = mu(s_t), per action dimension
+  (there: steer (0.6, 0, 0.3), accel (1, 0.5, 0.1), brake (1, -0.1, 0.05), eps over 100,000
+  steps). With theta = 1 and eps = 1 the actor's accel and brake are replaced by mu + sigma N.
+  Its "stochastic brake" (commented out there): with probability ``stochastic_brake`` per
+  step the brake uses (theta, mu, sigma) = ``brake_explore`` (there 0.1 and (1, 0.2, 0.1)).
+- ``"none"``: the greedy actor.
+
+At eps = 0 every kind is the greedy policy, so a schedule that reaches 0 trains towards the
+policy that is validated. ``behaviour_mean`` is the deterministic part of the behaviour at a
+given eps (what a validation of "the policy training converged to" runs).
+"""
 
 from __future__ import annotations
 
@@ -6,6 +26,8 @@ import jax
 import jax.numpy as jnp
 
 from ddpg_jax.config import DDPGConfig
+
+NOISE_KINDS = ("ou", "annealed", "none")
 
 
 def ou_reset(config: DDPGConfig) -> jax.Array:
@@ -20,3 +42,47 @@ def ou_step(key: jax.Array, x: jax.Array, config: DDPGConfig) -> jax.Array:
     sigma = jnp.asarray(config.ou_sigma, jnp.float32)
     eps = jax.random.normal(key, x.shape, jnp.float32)
     return x + theta * (mu - x) * config.ou_dt + sigma * jnp.sqrt(config.ou_dt) * eps
+
+
+def explore_scale(steps: jax.Array, config: DDPGConfig) -> jax.Array:
+    """eps after ``steps`` env steps: 1 - steps / explore_steps, clipped to [0, 1]."""
+    if config.explore_steps is None:
+        return jnp.float32(1.0)
+    s = jnp.asarray(steps, jnp.float32)
+    return jnp.clip(1.0 - s / float(config.explore_steps), 0.0, 1.0)
+
+
+def _annealed_params(key: jax.Array, config: DDPGConfig) -> tuple[jax.Array, ...]:
+    theta = jnp.asarray(config.ou_theta, jnp.float32)
+    mu = jnp.asarray(config.ou_mu, jnp.float32)
+    sigma = jnp.asarray(config.ou_sigma, jnp.float32)
+    if config.stochastic_brake > 0.0:
+        b = config.action_dim - 1  # the brake is the last action dimension
+        hit = jax.random.uniform(key) < config.stochastic_brake
+        bt, bm, bs = (jnp.float32(v) for v in config.brake_explore)
+        theta = theta.at[b].set(jnp.where(hit, bt, theta[b]))
+        mu = mu.at[b].set(jnp.where(hit, bm, mu[b]))
+        sigma = sigma.at[b].set(jnp.where(hit, bs, sigma[b]))
+    return theta, mu, sigma
+
+
+def annealed_noise(key: jax.Array, a: jax.Array, eps: jax.Array, config: DDPGConfig
+                   ) -> jax.Array:
+    """The reference code's noise eps (theta (mu - a) + sigma N(0, 1)) for actor output a."""
+    k_n, k_b = jax.random.split(key)
+    theta, mu, sigma = _annealed_params(k_b, config)
+    return eps * (theta * (mu - a) + sigma * jax.random.normal(k_n, a.shape, jnp.float32))
+
+
+def behaviour_mean(a: jax.Array, eps: jax.Array, config: DDPGConfig) -> jax.Array:
+    """The noise-free part of the behaviour policy at eps for actor output a (unclipped).
+
+    ou: a + eps ou_mu (the OU's stationary mean); annealed: a + eps theta (mu - a) (without
+    the stochastic brake); none: a. At eps = 0 all are a.
+    """
+    mu = jnp.asarray(config.ou_mu, jnp.float32)
+    if config.noise == "ou":
+        return a + eps * mu
+    if config.noise == "annealed":
+        return a + eps * jnp.asarray(config.ou_theta, jnp.float32) * (mu - a)
+    return a

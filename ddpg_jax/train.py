@@ -19,7 +19,7 @@ from ddpg_jax.config import DDPGConfig, HParams, check_hparams
 from ddpg_jax.env_api import BatchEnv
 from ddpg_jax.learner import Learner, all_finite, ddpg_update, learner_init
 from ddpg_jax.networks import Params, actor_apply
-from ddpg_jax.noise import ou_reset, ou_step
+from ddpg_jax.noise import annealed_noise, explore_scale, ou_reset, ou_step
 from ddpg_jax.replay import Buffer, buffer_add, buffer_init, buffer_sample
 
 STATUS_NAMES = ("ok", "diverged")
@@ -84,11 +84,28 @@ def _to_raw_keys(key: jax.Array, n: int) -> jax.Array:
 
 
 def explore_action(actor: Params, obs: jax.Array, noise: jax.Array, key: jax.Array,
-                   config: DDPGConfig) -> tuple[jax.Array, jax.Array]:
-    """a_t = mu(s_t) + N_t (Algorithm 3, line 14), clipped to the action bounds."""
-    noise = ou_step(key, noise, config)
-    a = actor_apply(actor, obs, config) + noise
-    a = jnp.clip(a, jnp.asarray(config.action_low), jnp.asarray(config.action_high))
+                   config: DDPGConfig, steps: jax.Array | int = 0, warm: jax.Array | bool = False
+                   ) -> tuple[jax.Array, jax.Array]:
+    """The behaviour action (Algorithm 3, line 14; see ddpg_jax.noise), clipped to the bounds.
+
+    ``steps``: the whale's env steps so far (the exploration schedule); ``warm``: still in
+    the replay warm-up (with ``warmup_actions="uniform"`` the action is then uniform in the
+    action box, as SB3's learning_starts).
+    """
+    low, high = jnp.asarray(config.action_low), jnp.asarray(config.action_high)
+    a = actor_apply(actor, obs, config)
+    if config.noise == "ou":
+        noise = ou_step(key, noise, config)
+        if config.explore_steps is None:
+            a = a + noise  # the original form (bitwise as before schedules existed)
+        else:
+            a = a + explore_scale(steps, config) * noise
+    elif config.noise == "annealed":
+        a = a + annealed_noise(key, a, explore_scale(steps, config), config)
+    a = jnp.clip(a, low, high)
+    if config.warmup_actions == "uniform":
+        u = jax.random.uniform(jax.random.fold_in(key, 1), a.shape, jnp.float32, low, high)
+        a = jnp.where(warm, u, a)
     return a, noise
 
 
@@ -166,14 +183,15 @@ class Trainer:
         ks = jax.vmap(lambda k: jax.random.split(k, 4))(st.key)
         key, k_noise, k_env, k_sample = ks[:, 0], ks[:, 1], ks[:, 2], ks[:, 3]
         active = ~(st.stats.finished | st.stats.diverged)
-        a, noise = jax.vmap(explore_action, in_axes=(0, 0, 0, 0, None))(
-            st.learner.actor, st.obs, st.noise, k_noise, cfg)
+        need = jnp.maximum(cfg.warmup_steps, st.hp.batch_size)
+        a, noise = jax.vmap(explore_action, in_axes=(0, 0, 0, 0, None, 0, 0))(
+            st.learner.actor, st.obs, st.noise, k_noise, cfg, st.stats.steps,
+            st.buffer.size < need)
         a = jnp.where(active[:, None], a, jnp.zeros_like(a))  # finished whales send no-op
         obs, env_state, r, term, trunc, info = self.benv.step(k_env, st.env_state, a,
                                                               env_params)
         r = jnp.asarray(r, jnp.float32)
         buf = jax.vmap(buffer_add)(st.buffer, st.obs, a, r, info["terminal_obs"], term, active)
-        need = jnp.maximum(cfg.warmup_steps, st.hp.batch_size)
         learn = active & (buf.size >= need)
 
         def do(args: tuple) -> tuple:
@@ -261,6 +279,11 @@ class Trainer:
         return {"episodes": np.asarray(s.episodes), "steps": np.asarray(s.steps),
                 "updates": np.asarray(s.n_updates), "finished": np.asarray(s.finished),
                 "diverged": np.asarray(s.diverged)}
+
+    def explore_eps(self, state: TrainState) -> np.ndarray:
+        """Each whale's exploration scale eps now (ddpg_jax.noise.explore_scale; [N])."""
+        steps = jax.device_get(state.stats.steps)
+        return np.asarray(jax.vmap(lambda s: explore_scale(s, self.config))(steps))
 
     def results(self, state: TrainState) -> dict[str, np.ndarray]:
         """Per-whale fitness and curves as NumPy (see ``results_from_stats``)."""

@@ -28,7 +28,8 @@ from typing import Any
 
 BACKENDS = ("jaxsim", "torcs")
 SPACES = ("wide", "paper")
-NOISES = ("torcs", "lillicrap")
+NOISES = ("annealed", "torcs", "lillicrap", "none")
+WARMUP_ACTIONS = ("policy", "uniform")
 PRESET_NAMES = ("smoke", "quick", "paper")
 SHIPPED_TRACKS = ("aalborg", "alpine-1")
 # Options that do not change results; they may differ on --resume.
@@ -63,7 +64,11 @@ class ExperimentConfig:
     seed: int = 0
     actor_hidden: tuple[int, ...] = (300, 300)
     critic_hidden: tuple[int, ...] = (600, 600)
-    noise: str = "torcs"
+    noise: str = "annealed"
+    explore_steps: int = 100_000  # eps 1 -> 0 over these env steps per whale; 0 = never
+    stochastic_brake: float = 0.0
+    warmup_actions: str = "policy"
+    final_init: str = "3e-3"  # output-layer init half-width (Table 3), or fan_in
     buffer_size: int = 100_000
     warmup_steps: int = 1_000
     chunk_steps: int = 1_000
@@ -119,9 +124,20 @@ HELP = {
     "seed": "master seed (WOA, trainings and validations derive from it)",
     "actor_hidden": "actor hidden widths, comma separated (Table 3: 300,300)",
     "critic_hidden": "critic hidden widths, comma separated (Table 3: 600,600)",
-    "noise": "OU exploration noise: torcs (default; the DDPG-on-TORCS code the paper follows: "
-    "steer (0.6, 0, 0.3), accel (1, 0.5, 0.1), brake (1, -0.1, 0.05)) | lillicrap "
-    "(theta 0.15, sigma 0.2, mu 0)",
+    "noise": "exploration (ddpg_jax.noise): annealed (default; the DDPG-on-TORCS reference "
+    "code the paper follows: a + eps (theta (mu - a) + sigma N) on the action, steer "
+    "(0.6, 0, 0.3), accel (1, 0.5, 0.1), brake (1, -0.1, 0.05)) | torcs (an OU state with "
+    "those values added to the actor, as before) | lillicrap (OU theta 0.15, sigma 0.2, "
+    "mu 0) | none (greedy). All are scaled by eps, see explore_steps",
+    "explore_steps": "eps falls linearly from 1 to 0 over this many env steps of a whale "
+    "(the reference code: 100000), so the behaviour policy ends as the greedy one that is "
+    "validated; 0 = eps stays 1 (validation then runs the actor plus the noise's mean)",
+    "stochastic_brake": "annealed noise: probability per step that the brake is explored "
+    "around 0.2 (theta 1, sigma 0.1) instead (the reference code's option, 0.1 there)",
+    "warmup_actions": "actions during the replay warm-up: policy (actor + noise) | uniform "
+    "(uniform in the action box, as SB3's learning_starts)",
+    "final_init": "output layers' init U[-x, x] (Table 3: 3e-3) or fan_in (1/sqrt(fan in), "
+    "PyTorch's default)",
     "buffer_size": "replay buffer capacity per whale (paper: 100000)",
     "warmup_steps": "env steps per whale before learning starts",
     "chunk_steps": "env steps per jitted training chunk (progress and checkpoint grain)",
@@ -283,6 +299,19 @@ def resolve(preset: str | None = None, *layers: dict[str, Any]) -> ExperimentCon
     return cfg
 
 
+def final_init_value(text: str) -> float | str:
+    """The DDPGConfig.final_init of option final_init: a float > 0 or "fan_in"."""
+    if text == "fan_in":
+        return text
+    try:
+        v = float(text)
+    except ValueError:
+        v = -1.0
+    if not v > 0.0:
+        raise ConfigError(f"option 'final_init': {text!r}; allowed: a number > 0 or fan_in")
+    return v
+
+
 def _choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
         raise ConfigError(f"option {name!r}: {value!r} is not allowed; allowed: "
@@ -316,6 +345,14 @@ def validate(cfg: ExperimentConfig) -> None:
 
     _choice("optimizer", cfg.optimizer, OPTIMIZERS)
     _choice("noise", cfg.noise, NOISES)
+    _choice("warmup_actions", cfg.warmup_actions, WARMUP_ACTIONS)
+    final_init_value(cfg.final_init)
+    if not 0.0 <= cfg.stochastic_brake <= 1.0:
+        raise ConfigError("option 'stochastic_brake': a probability in [0, 1], got "
+                          f"{cfg.stochastic_brake}")
+    if cfg.stochastic_brake > 0 and cfg.noise != "annealed":
+        raise ConfigError("option 'stochastic_brake': only with noise annealed; allowed: 0 "
+                          f"with noise {cfg.noise}")
     if cfg.random_start and cfg.backend != "jaxsim":
         raise ConfigError("option 'random_start': only with backend jaxsim; allowed: false "
                           f"with backend {cfg.backend}")
@@ -327,7 +364,7 @@ def validate(cfg: ExperimentConfig) -> None:
     _positive(cfg, ("n_whales",), 2)
     _positive(cfg, ("n_iterations", "episodes", "max_steps", "val_episodes", "val_max_steps",
                     "n_seeds", "buffer_size", "chunk_steps"))
-    _positive(cfg, ("warmup_steps", "seed", "total_steps"), 0)
+    _positive(cfg, ("warmup_steps", "seed", "total_steps", "explore_steps"), 0)
     _positive(cfg, ("lane_group",), -1)
     if cfg.lane_group > 0 and cfg.backend != "jaxsim":
         raise ConfigError("option 'lane_group': only with backend jaxsim (TORCS steps all its "
@@ -356,7 +393,7 @@ def validate(cfg: ExperimentConfig) -> None:
 
 # What a stored config written before an option existed ran with, where that is not the
 # option's default: runs before lane groups computed the population as one vmapped batch.
-LEGACY_DEFAULTS: dict[str, Any] = {"lane_group": -1}
+LEGACY_DEFAULTS: dict[str, Any] = {"lane_group": -1, "explore_steps": 0}
 
 
 def with_legacy_defaults(stored: dict[str, Any]) -> dict[str, Any]:

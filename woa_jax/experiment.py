@@ -125,7 +125,11 @@ def ddpg_config(cfg: ExperimentConfig, max_batch: int):
     """The frozen DDPGConfig of a training under `cfg` (padded minibatch of `max_batch`)."""
     import ddpg_jax
 
-    noise = ddpg_jax.OU_TORCS if cfg.noise == "torcs" else ddpg_jax.OU_LILLICRAP
+    noise = dict(ddpg_jax.OU_LILLICRAP if cfg.noise == "lillicrap" else ddpg_jax.OU_TORCS,
+                 noise={"annealed": "annealed", "none": "none"}.get(cfg.noise, "ou"),
+                 explore_steps=cfg.explore_steps or None,
+                 stochastic_brake=cfg.stochastic_brake, warmup_actions=cfg.warmup_actions,
+                 final_init=cfgmod.final_init_value(cfg.final_init))
     kw: dict[str, Any] = dict(
         actor_hidden=tuple(cfg.actor_hidden),
         critic_hidden=tuple(cfg.critic_hidden),
@@ -198,8 +202,10 @@ class Engine:
                                  "validate")
         from ddpg_jax.evaluate import evaluate
 
+        # the policy training converged to: the actor plus what is left of the noise's mean
         out = evaluate(key, benv, params, state.learner.actor, trainer.config,
-                       n_episodes=self.cfg.val_episodes)
+                       n_episodes=self.cfg.val_episodes,
+                       explore_eps=trainer.explore_eps(state))
         return _eval_to_numpy(out)
 
 

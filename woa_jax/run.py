@@ -101,6 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
             kw["choices"] = cfgmod.SPACES
         elif f == "noise":
             kw["choices"] = cfgmod.NOISES
+        elif f == "warmup_actions":
+            kw["choices"] = cfgmod.WARMUP_ACTIONS
         elif f == "optimizer":
             from woa_jax.optimizers import OPTIMIZERS
 
