@@ -4,6 +4,8 @@
     env = gymnasium.make("SimTrack-Aalborg-v0")
 
 Registered on import of this module. One car, NumPy in and out, the jitted JAX step inside.
+Keyword arguments go to ``SimTrackEnv.default_params``, e.g. ``rules="reference"`` (the
+episode rule sets of ``sim_track.rules``; default "paper") or ``max_steps``.
 Unlike the functional env it does not auto-reset: after ``terminated`` or ``truncated``
 call ``reset()``. ``render_mode="rgb_array"`` draws the track and the episode's trajectory.
 """
@@ -30,7 +32,8 @@ OBS_HIGH = np.array([1.0] + [1.0] * obs_lib.N_RANGEFINDERS + [100.0, 2.0, 2.0, 2
 
 
 class SimTrackGymEnv(gymnasium.Env):
-    """A gymnasium.Env over ``sim_track.env.SimTrackEnv`` (kwargs go to default_params)."""
+    """A gymnasium.Env over ``sim_track.env.SimTrackEnv`` (kwargs go to default_params,
+    ``rules=`` included)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 

@@ -166,3 +166,23 @@ def test_rules_are_data_vmapped_over_envs():
                                   no_progress_steps=50).no_progress_steps) == 50
     with pytest.raises(ValueError, match="unknown rule set"):
         ENV.default_params("aalborg", rules="gym")
+
+
+def test_gym_env_takes_rules():
+    import gymnasium
+
+    import sim_track.gym  # noqa: F401  (registers the ids)
+
+    steps = {}
+    for rules in ("paper", "reference"):
+        env = gymnasium.make("SimTrack-Aalborg-v0", rules=rules)
+        obs, _ = env.reset(seed=0)
+        for k, tg in enumerate(TARGETS[:TURN_BACK]):
+            obs, r, term, trunc, info = env.step(np.asarray(_policy(jnp.asarray(obs), tg)))
+            steps[rules] = (k, term, obs[TP])
+            if term or trunc:
+                break
+        env.close()
+    first = int(np.argmax(_reference()[2]))
+    assert steps["paper"][:2] == (first, True) and steps["paper"][2] > 1.0
+    assert steps["reference"][:2] == (TURN_BACK - 1, False) and steps["reference"][2] > 1.0
