@@ -130,7 +130,7 @@ class SimTrackEnv:
     def default_params(
         self,
         track: str | Track = "aalborg",
-        max_steps: int = 10_000,
+        max_steps: int | None = None,
         random_start: bool = False,
         n_starts: int = 64,
         rangefinder_angles_deg: Any = obs_lib.DEFAULT_RANGEFINDER_ANGLES_DEG,
@@ -146,7 +146,7 @@ class SimTrackEnv:
 
         ``rules``: a rule-set name of ``sim_track.rules.RULE_SETS`` ("paper", the default,
         or "reference") or an EpisodeRules; ``max_steps`` and the rule keywords given (not
-        None) replace its fields.
+        None) replace its fields (the sets' max_steps is 10,000).
         """
         trk = load_track(track) if isinstance(track, str) else track
         angles = np.asarray(rangefinder_angles_deg, dtype=np.float64)

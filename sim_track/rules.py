@@ -25,9 +25,10 @@ exceeds it, standing in for the walls that hold a car in TORCS. TORCS ignores it
 
 :func:`check` applies the rules to one step's readings with an array namespace ``xp``:
 ``jax.numpy`` (the JAX env, rules fields as arrays in EnvParams), ``numpy``, or
-:data:`PY` for plain Python floats (the TORCS pool's per-car step, which must match the
-C++ step in ``torcs_bridge/native/woa_step.cc`` bit for bit: it uses ``math.cos``, libm's
-cos, as the C++ does).
+:data:`PY` for plain Python floats. :func:`check_float` is the same function spelled for
+one car's floats without that indirection, for the TORCS pool's per-car step (tested equal
+to ``check``); it must match the C++ step in ``torcs_bridge/native/woa_step.cc`` bit for
+bit and uses ``math.cos``, libm's cos, as the C++ does.
 """
 
 from __future__ import annotations
@@ -147,10 +148,22 @@ def check(track_pos: Any, angle: Any, speed_x: Any, no_progress: Any, r: Any,
     return terminated, off, backwards, stuck, count
 
 
+def check_float(track_pos: float, angle: float, speed_x: float, no_progress: int,
+                r: EpisodeRules) -> tuple[bool, bool, bool, bool, int]:
+    """:func:`check` for one car's plain floats, without the ``xp`` indirection (the TORCS
+    pool's per-car step; tested equal to ``check(..., xp=PY)`` and to NumPy's)."""
+    cos_a = math.cos(angle)
+    count = no_progress + 1 if speed_x * cos_a < r.min_progress_kmh else 0
+    off = abs(track_pos) > 1.0
+    backwards = cos_a < 0.0
+    stuck = r.no_progress_steps > 0 and count >= r.no_progress_steps
+    return (off and r.offroad_ends) or backwards or stuck, off, backwards, stuck, count
+
+
 def past_barrier(track_pos: Any, r: Any, xp: Any = PY) -> Any:
     """JAX car only: |trackPos| beyond ``r.barrier_track_pos`` (its stand-in for barriers)."""
     return xp.abs(track_pos) > r.barrier_track_pos
 
 
 __all__ = ["BARRIER_TRACK_POS", "FIELDS", "PY", "RULE_SETS", "EpisodeRules", "check",
-           "past_barrier", "rules"]
+           "check_float", "past_barrier", "rules"]

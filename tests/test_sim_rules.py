@@ -80,6 +80,9 @@ def test_python_numpy_and_jax_agree_on_random_inputs(name):
         return R.check(a, b, c, d, rules_arr, xp=jnp)
 
     jx = np.stack([np.asarray(v, np.float64) for v in jcheck(tp, ang, sx, cnt)], 1)
+    fl = np.array([[float(v) for v in R.check_float(float(a), float(b), float(c), int(d), r)]
+                   for a, b, c, d in zip(tp, ang, sx, cnt, strict=True)])
+    np.testing.assert_array_equal(fl, py)  # the pool's spelling is the same function
     np.testing.assert_array_equal(py, npy)
     # f32 cos in JAX against f64 cos: only the no-progress comparison may differ, and only
     # within rounding of the threshold; elsewhere all five outputs agree
@@ -113,3 +116,13 @@ def test_barrier_is_separate_from_the_off_road_rule():
     assert not R.past_barrier(1.49, r) and R.past_barrier(-1.51, r)
     np.testing.assert_array_equal(R.past_barrier(np.array([1.2, 1.6]), r, xp=np),
                                   [False, True])
+
+
+def test_envs_keep_a_given_rules_max_steps():
+    from sim_track.env import SimTrackEnv
+
+    env = SimTrackEnv()
+    p = env.default_params("aalborg", rules=R.EpisodeRules(max_steps=321))
+    assert int(p.max_steps) == 321
+    assert int(env.default_params("aalborg").max_steps) == 10_000
+    assert int(env.default_params("aalborg", max_steps=5, rules="reference").max_steps) == 5

@@ -118,3 +118,16 @@ def test_config_ids_differ_between_rule_sets():
     ids = {native.config_id("aalborg", rules_lib.rules(r)) for r in ("paper", "reference")}
     ids.add(native.config_id("aalborg", rules_lib.rules("paper", barrier_track_pos=1.3)))
     assert len(ids) == 3
+
+
+def test_params_keep_a_given_rules_fields():
+    benv = TorcsBatchEnv(1, host_call_mode=PY_MODE)
+    try:
+        given = rules_lib.EpisodeRules(max_steps=321, offroad_ends=False)
+        assert benv.default_params("aalborg", rules=given).rules() == given
+        p = benv.default_params("aalborg", rules="reference", no_progress_steps=100)
+        assert (p.offroad_ends, p.no_progress_steps, p.max_steps) == (False, 100, 10_000)
+        with pytest.raises(ValueError, match="unknown rule set"):
+            benv.default_params("aalborg", rules="gym_torcs")
+    finally:
+        benv.close()

@@ -100,7 +100,7 @@ class TorcsBatchEnv:
     def default_params(
         self,
         track: str = "aalborg",
-        max_steps: int = 10_000,
+        max_steps: int | None = None,
         min_progress_kmh: float | None = None,
         no_progress_steps: int | None = None,
         rules: str | EpisodeRules = "paper",
@@ -110,7 +110,7 @@ class TorcsBatchEnv:
 
         ``rules``: a rule-set name of ``sim_track.rules.RULE_SETS`` ("paper", "reference")
         or an EpisodeRules; ``max_steps`` and the other keywords given (not None) replace
-        its fields.
+        its fields (the sets' max_steps is 10,000).
         """
         tracks = paths.track_categories()
         if track not in tracks:
@@ -215,7 +215,7 @@ _ENVS: dict[tuple, TorcsBatchEnv] = {}
 
 def make_batch_env(
     track: str = "aalborg",
-    max_steps: int = 10_000,
+    max_steps: int | None = None,
     n: int = 1,
     purpose: str = "train",
     mode: str = "lockstep",
@@ -230,7 +230,7 @@ def make_batch_env(
 
     Args:
         track: installed track name ("aalborg", "alpine-1", ...).
-        max_steps: truncation step count.
+        max_steps: truncation step count (None: the rule set's, 10,000).
         n: number of cars (whales).
         purpose: pool key, e.g. "train" or "validate".
         mode: robot timing, "lockstep" (reproducible) or "scr" (SCR-compatible).

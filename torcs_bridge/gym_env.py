@@ -28,7 +28,7 @@ class TorcsEnv(gym.Env):
 
     Args:
         track: installed track ("aalborg", "alpine-1", ...).
-        max_steps: truncation step count.
+        max_steps: truncation step count (None: the rule set's, 10,000).
         mode: robot timing, "lockstep" or "scr".
         min_progress_kmh, no_progress_steps: the no-progress rule (None: the rule set's).
         rules: a rule-set name of ``sim_track.rules.RULE_SETS`` ("paper", "reference") or
@@ -41,7 +41,7 @@ class TorcsEnv(gym.Env):
     def __init__(
         self,
         track: str = "aalborg",
-        max_steps: int = 10_000,
+        max_steps: int | None = None,
         mode: str = "lockstep",
         min_progress_kmh: float | None = None,
         no_progress_steps: int | None = None,

@@ -52,7 +52,7 @@ _T_COL = 2 * CORE_LEN + FLAGS.index("t")
 _INVALID_COL = 2 * CORE_LEN + FLAGS.index("invalid")
 _NP_COL = 2 * CORE_LEN + FLAGS.index("no_progress_count")
 # torcs_bridge.native.STATUS (not imported here: the pool works without the native library)
-_check = srules.check  # on plain floats (srules.PY, libm's cos as the C++ step)
+_check = srules.check_float  # the episode rules on one car's floats (libm's cos, as C++)
 _NATIVE = {"ok": 0, "done": 1, "pending": 2, "over": 3, "undecoded": 4, "not_ready": 5}
 
 
