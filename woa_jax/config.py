@@ -30,6 +30,7 @@ BACKENDS = ("jaxsim", "torcs")
 SPACES = ("wide", "paper")
 NOISES = ("annealed", "torcs", "lillicrap", "none")
 WARMUP_ACTIONS = ("policy", "uniform")
+EPISODE_RULES = ("paper", "reference")  # sim_track.rules.RULE_SETS
 PRESET_NAMES = ("smoke", "quick", "paper")
 SHIPPED_TRACKS = ("aalborg", "alpine-1")
 # Options that do not change results; they may differ on --resume.
@@ -57,6 +58,8 @@ class ExperimentConfig:
     max_steps: int = 100_000
     total_steps: int = 0  # 0 = the paper's budget form (episodes); > 0 = steps per whale
     random_start: bool = False  # training episodes start anywhere on the track (jaxsim)
+    episode_rules: str = "paper"  # sim_track.rules: when an episode ends (both backends)
+    no_progress_steps: int = -1  # -1 = the rule set's own
     val_episodes: int = 10
     val_max_steps: int = 10_000
     val_random_start: bool = False  # validation episodes start anywhere (jaxsim)
@@ -113,6 +116,13 @@ HELP = {
     "max_steps": "maximum steps of a training episode (paper: 100000)",
     "total_steps": "if > 0: train each whale for exactly this many env steps instead of "
     "`episodes` episodes (0 = the paper's episode budget)",
+    "episode_rules": "when an episode ends, on both backends and in validation "
+    "(sim_track.rules): paper (off the road ends it, as Section 5.2; backwards; no progress "
+    "for 100 steps) | reference (the DDPG-on-TORCS reference code: off the road does not end "
+    "it, the car drives on the verge and the reward's -Vx|trackPos| punishes it; backwards "
+    "ends it; no-progress rule off). The JAX car ends an episode past its barrier stand-in",
+    "no_progress_steps": "override the rule set's no-progress rule: end an episode after "
+    "this many consecutive steps below 5 km/h of progress (0 = never; -1 = the set's own)",
     "random_start": "start each training episode at one of 64 points along the track "
     "(jaxsim only; default: the start line, as the paper)",
     "val_random_start": "start each validation episode at one of 64 points along the track "
@@ -346,6 +356,8 @@ def validate(cfg: ExperimentConfig) -> None:
     _choice("optimizer", cfg.optimizer, OPTIMIZERS)
     _choice("noise", cfg.noise, NOISES)
     _choice("warmup_actions", cfg.warmup_actions, WARMUP_ACTIONS)
+    _choice("episode_rules", cfg.episode_rules, EPISODE_RULES)
+    _positive(cfg, ("no_progress_steps",), -1)
     final_init_value(cfg.final_init)
     if not 0.0 <= cfg.stochastic_brake <= 1.0:
         raise ConfigError("option 'stochastic_brake': a probability in [0, 1], got "
@@ -393,7 +405,9 @@ def validate(cfg: ExperimentConfig) -> None:
 
 # What a stored config written before an option existed ran with, where that is not the
 # option's default: runs before lane groups computed the population as one vmapped batch.
-LEGACY_DEFAULTS: dict[str, Any] = {"lane_group": -1, "explore_steps": 0}
+LEGACY_DEFAULTS: dict[str, Any] = {"lane_group": -1, "explore_steps": 0, "episode_rules": "paper",
+                                   "no_progress_steps": -1, "stochastic_brake": 0.0,
+                                   "warmup_actions": "policy", "final_init": "3e-3"}
 
 
 def with_legacy_defaults(stored: dict[str, Any]) -> dict[str, Any]:

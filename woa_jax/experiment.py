@@ -71,25 +71,36 @@ EnvFactory = Callable[[str, int, int, str], tuple[Any, Any]]
 
 
 def jaxsim_env(track: str, max_steps: int, n: int, purpose: str,
-               random_start: bool = False) -> tuple[Any, Any]:
+               random_start: bool = False, **rules: Any) -> tuple[Any, Any]:
     """The pure-JAX car (sim_track), batched with vmap: (benv, env_params).
 
     random_start: draw each episode's start from 64 points spread along the track
-    (default: the start line, as TORCS's practice race).
+    (default: the start line, as TORCS's practice race). rules: ``rules`` (a set of
+    sim_track.rules) and field overrides.
     """
     from ddpg_jax.env_api import vmap_env
     from sim_track.env import SimTrackEnv
 
     env = SimTrackEnv()
     return vmap_env(env), env.default_params(track=track, max_steps=max_steps,
-                                             random_start=random_start)
+                                             random_start=random_start, **rules)
 
 
-def torcs_env(track: str, max_steps: int, n: int, purpose: str) -> tuple[Any, Any]:
+def torcs_env(track: str, max_steps: int, n: int, purpose: str, **rules: Any
+              ) -> tuple[Any, Any]:
     """Real TORCS (torcs_bridge): n instances stepped as one batch: (benv, env_params)."""
     import torcs_bridge
 
-    return torcs_bridge.make_batch_env(track=track, max_steps=max_steps, n=n, purpose=purpose)
+    return torcs_bridge.make_batch_env(track=track, max_steps=max_steps, n=n, purpose=purpose,
+                                       **rules)
+
+
+def env_rules(cfg: ExperimentConfig) -> dict[str, Any]:
+    """The env factories' episode-rule arguments of `cfg` (sim_track.rules)."""
+    out: dict[str, Any] = {"rules": cfg.episode_rules}
+    if cfg.no_progress_steps >= 0:
+        out["no_progress_steps"] = cfg.no_progress_steps
+    return out
 
 
 ENV_FACTORIES: dict[str, EnvFactory] = {"jaxsim": jaxsim_env, "torcs": torcs_env}
@@ -171,6 +182,8 @@ class Engine:
     def _env(self, factory: EnvFactory, track: str, max_steps: int, n: int, purpose: str):
         random = self.cfg.random_start if purpose == "train" else self.cfg.val_random_start
         extra = {"random_start": True} if random else {}
+        if self.cfg.episode_rules != "paper" or self.cfg.no_progress_steps >= 0:
+            extra.update(env_rules(self.cfg))  # (custom factories need not know rules)
         benv, params = factory(track, max_steps, n, purpose, **extra)
         self._envs.append(benv)
         return benv, params
