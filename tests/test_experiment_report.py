@@ -150,3 +150,17 @@ def test_fmt():
     assert report.fmt(64) == "64"
     assert report.fmt(0.99) == "0.99"
     assert report.fmt(float("-inf")) == "-inf"
+
+
+def test_driving_section_states_metres_and_laps(result):
+    track = result["config"]["val_track"]
+    result["track_lengths_m"] = {track: 1000.0}
+    result["final"]["optimised"]["runs"][0]["validation"]["episode_distance"] = [10.0, 1500.0]
+    text = report.driving_markdown(result)
+    assert "1,500 m (1.50 laps)" in text and "At least one agent completed a lap." in text
+    for r in result["final"]["optimised"]["runs"]:
+        r["validation"]["episode_distance"] = [10.0, 420.0]
+    text = report.driving_markdown(result)
+    assert "No agent completed a lap (the longest episode: 420 m)" in text
+    assert "learned to drive" not in report.report_markdown(result, *report.table5(result),
+                                                            *report.table6(result))

@@ -95,6 +95,19 @@ def torcs_env(track: str, max_steps: int, n: int, purpose: str, **rules: Any
                                        **rules)
 
 
+def track_lengths(cfg: ExperimentConfig) -> dict[str, float]:
+    """Lap lengths (m) of the training and validation tracks (for "drove" in laps)."""
+    from sim_track.tracks import load_track
+
+    out = {}
+    for name in (cfg.train_track, cfg.val_track):
+        try:
+            out[name] = float(load_track(name).length)
+        except Exception:  # noqa: BLE001  (a track file the parser cannot read: no laps)
+            pass
+    return out
+
+
 def env_rules(cfg: ExperimentConfig) -> dict[str, Any]:
     """The env factories' episode-rule arguments of `cfg` (sim_track.rules)."""
     out: dict[str, Any] = {"rules": cfg.episode_rules}
@@ -514,6 +527,7 @@ class Experiment:
             "records": self.all_records(),
             "final": final,
             "seeds": seeds_info(self.cfg),
+            "track_lengths_m": track_lengths(self.cfg),
             "timing": self._timing_summary(time.monotonic() - self._created),
             "machine": {**self._machine,
                         "load average at report (1/5/15 min)": _loadavg()},

@@ -113,6 +113,31 @@ def table6(result: dict[str, Any]) -> tuple[list[str], list[list[Any]]]:
     return header, rows
 
 
+def driving_markdown(result: dict[str, Any]) -> str:
+    """What the validated agents drove, in metres and laps (never "learned to drive")."""
+    cfg = result["config"]
+    track = cfg["val_track"]
+    lap = result.get("track_lengths_m", {}).get(track)
+    lines = ["## Driving: greedy validation on " + track, ""]
+    if lap:
+        lines += [f"A lap of {track} is {lap:,.0f} m. Per seed: the longest validation episode "
+                  "and the laps it covers (an episode ends when the car leaves the rules "
+                  f"({cfg.get('episode_rules', 'paper')}) or after {cfg['val_max_steps']:,} "
+                  "steps).", ""]
+    for which in SETS:
+        parts = []
+        for r in result["final"][which]["runs"]:
+            d = float(np.max(np.asarray(r["validation"]["episode_distance"], float)))
+            parts.append(f"{d:,.0f} m" + (f" ({d / lap:.2f} laps)" if lap else ""))
+        lines.append(f"- {which}: " + ", ".join(parts))
+    if lap:
+        best = max(float(np.max(np.asarray(r["validation"]["episode_distance"], float)))
+                   for w in SETS for r in result["final"][w]["runs"])
+        lines += ["", "At least one agent completed a lap." if best >= lap else
+                  f"No agent completed a lap (the longest episode: {best:,.0f} m)."]
+    return "\n".join(lines) + "\n"
+
+
 def write_table(out_dir: Path, name: str, header: list[str], rows: list[list[Any]]) -> None:
     """`name`.md and `name`.csv in out_dir."""
     (out_dir / f"{name}.md").write_text(markdown_table(header, rows))
@@ -283,6 +308,7 @@ def report_markdown(result: dict[str, Any], h5, r5, h6, r6,
     if warn:
         lines += [warn, ""]
     lines += [stats_markdown(result, st)]
+    lines += [driving_markdown(result)]
     lines += ["## Table 5: reference vs optimised hyperparameters", "", markdown_table(h5, r5)]
     lines += ["## Table 6: validation over all runs (mean gain = mean reward per step)", "",
               markdown_table(h6, r6)]
