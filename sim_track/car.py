@@ -1,39 +1,61 @@
-"""A planar car with a grip limit (so it can slide), an automatic gearbox and wheel speeds.
+"""A planar car calibrated to TORCS's car1-trb1: engine map, gearbox, load-dependent grip.
 
-Model (per 0.02 s step, semi-implicit Euler), in the car frame (u forward, v to the left):
+State (car frame: u forward, v to the left): pose x, y, yaw; u, v; yaw rate r; gear; the time
+left in a gear shift; engine speed omega; the four wheel speeds. One step of ``dt``
+(semi-implicit Euler):
 
-- Steering: wheel angle ``delta = steer * steer_lock``; body yaw rate follows the kinematic
-  bicycle ``r = u * tan(delta) / wheelbase``, limited by front grip to
-  ``yaw_grip * a_lat_max / u`` (``yaw_grip`` > 1 lets the tail step out a little).
-- Grip: the tyres can give ``a_grip = mu * (g + downforce * u^2 / mass)``; braking/driving
-  use it first (friction circle), the rest ``a_lat_max`` is left for cornering. Holding the
-  kinematic path needs ``a_req = u * r - v / slip_tau``; the tyres give
-  ``clip(a_req, +/-a_lat_max)``, so ``dv/dt = a_lat - u * r``: a too-fast corner slides
-  outwards (``v``, hence speedY, non-zero) and the path radius grows past the kinematic one.
-- Drive: engine force ``accel * min(torque_max * ratio / wheel_radius, power_max / u)`` at
-  the driven (rear) wheels, cut above ``rev_limit``, limited by rear grip (the excess spins
-  the rear wheels); brakes ``brake * brake_decel``; aerodynamic drag ``drag * u^2``, rolling
-  resistance ``rolling * g``. The car never reverses (gear >= 1, u >= 0).
+- Gear: ``sim_track.gearbox.gear_for(3.6 u)``, the rule both backends use. A gear change
+  starts a shift of ``shift_time`` s during which the engine does not drive (TORCS's clutch).
+- Engine: ``w_e = max(idle, u / r_rear * ratio)``; full-throttle torque
+  ``T_max(w_e) = torque_gain * interp(w_e, torque_omega, torque)`` (the XML's curve),
+  ``T = T_max * (a * (1 + k_b) - k_b)`` with engine braking
+  ``k_b = engine_brake * (w_e - idle) / (revs_max - idle)`` and ``a = 0`` above
+  ``rev_limit`` (the limiter). Drive force ``F_d = T * ratio * eta / r_rear``.
+- Grip (load dependent): downforce ``downforce * u^2`` (N) adds to the weight, so the total
+  tyre force limit is ``F_grip = mu * (m g + downforce * u^2)``. The rear (driven) tyres carry
+  ``N_r = rear_weight * m g + rear_downforce * u^2 + cg_height / wheelbase * F_d`` (static,
+  aero, and the load transferred by the drive itself), so traction is
+  ``F_d <= mu * N_r``, solved in closed form. Brakes: ``brake * brake_force`` (N), at most
+  ``F_grip`` (full brake locks the wheels in TORCS; the measured deceleration is what ``mu``
+  is fitted to). Resistance: ``drag * u^2 + rolling * m g``. The car never reverses.
+- Friction circle: the lateral force left is ``sqrt(F_grip^2 - F_long^2)``, as an
+  acceleration ``a_lat_max``.
+- Steering and slip: wheel angle ``delta = steer * steer_lock``; yaw rate from the bicycle,
+  ``r = u tan(delta) / wheelbase``, at most ``yaw_grip * a_lat_max / u``. Sideslip: in grip
+  the velocity relaxes (time constant ``slip_tau``) to the linear-tyre steady state
+  ``v* = r * (l_r - slip_gain * u^2)`` (``l_r`` the rear axle's distance, from the weight
+  split), so speedY is never identically 0 in a turn; the tyres give
+  ``a_lat = clip(u r + (v* - v) / slip_tau, +/- a_lat_max)`` and ``dv/dt = a_lat - u r``: a
+  too-fast corner slides out and the path radius grows past the kinematic one. Forward:
+  ``du/dt = (F_long - F_resist) / m + (v - v*) r`` (only a slide beyond the steady sideslip
+  trades lateral for forward speed; the steered front tyres' drag that balances ``v* r`` in
+  a real car is not modelled).
 - Surface: ``car_step(..., off_road=True)`` (the env passes |trackPos| > 1 of the previous
   step) uses ``mu_offroad`` and ``rolling_offroad`` instead of ``mu`` and ``rolling``: the
-  road's asphalt against the grass beside it, scaled as TORCS does (see ``default_car``).
-- Gearbox: automatic, 6 forward gears; shift up above ``shift_up`` x rev limit, down when
-  the lower gear would be below ``shift_down`` x rev limit.
-- Engine speed ``omega = max(idle, rear wheel speed * ratio)`` (rad/s); SCR reports
-  ``rpm = 10 * omega``. Wheel spin velocities (rad/s, order FR, FL, RR, RL as TORCS) come
-  from the speed of each wheel's contact point, plus drive slip on the rear ones.
+  road's asphalt against the grass beside it, scaled as TORCS does (see below).
+- Observation: ``omega = max(idle, rear wheel speed * ratio)`` (rad/s, SCR rpm = 10 omega);
+  wheel speeds (rad/s, FR, FL, RR, RL as TORCS) from each contact point's speed over its
+  radius, the rear ones with a drive slip ``drive_slip * F_d / (mu N_r)`` (plus any speed
+  the traction limit refuses); locked (0) under a brake force above the grip.
 
-Constants are a TORCS car1-trb1-like set (mass, wheelbase, steer lock 0.366 rad, gear
-ratios, power) simplified; they are data in ``CarParams`` so they may vary per env.
+Constants (``default_car``) are Debian's car1-trb1 (``cars/car1-trb1/car1-trb1.xml``, which
+overrides ``categories/trb1.xml``), each cited there; ``torque_gain``, ``engine_brake``,
+``mu``, ``downforce``, ``drag``, ``rolling``, ``slip_gain`` and ``drive_slip`` are fitted to
+real TORCS traces (``benchmarks/sim_vs_torcs.py``), as their comments say.
 """
 
 from __future__ import annotations
+
+import math
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+from sim_track import gearbox
+
 G = 9.81
+RPM = 2.0 * math.pi / 60.0  # rad/s per rpm (TORCS converts the XML's rpm to rad/s)
 
 
 @struct.dataclass
@@ -44,26 +66,110 @@ class CarParams:
     wheelbase: jax.Array
     half_track: jax.Array
     steer_lock: jax.Array
-    wheel_radius: jax.Array
+    wheel_radius: jax.Array  # rear (driven) wheels
+    wheel_radius_front: jax.Array
     gear_ratios: jax.Array  # [6] overall ratios (gearbox x final drive), gears 1..6
-    torque_max: jax.Array
-    power_max: jax.Array
+    gear_eff: jax.Array  # [6] drivetrain efficiency per gear (gear x differential)
+    torque_omega: jax.Array  # [K] rad/s, knots of the full-throttle torque curve
+    torque: jax.Array  # [K] N m at those knots
+    torque_gain: jax.Array
+    engine_brake: jax.Array
     rev_limit: jax.Array
+    revs_max: jax.Array
     idle: jax.Array
-    shift_up: jax.Array
-    shift_down: jax.Array
-    brake_decel: jax.Array
+    shift_time: jax.Array
+    brake_force: jax.Array
     mu: jax.Array
     mu_offroad: jax.Array
     downforce: jax.Array
+    rear_downforce: jax.Array
     drag: jax.Array
     rolling: jax.Array
     rolling_offroad: jax.Array
-    slip_tau: jax.Array
     rear_weight: jax.Array
-    spin_gain: jax.Array
+    cg_height: jax.Array
+    slip_tau: jax.Array
+    slip_gain: jax.Array
+    drive_slip: jax.Array
     yaw_grip: jax.Array
 
+
+# ---- car1-trb1 (Debian torcs-data 1.3.7, /usr/share/games/torcs/) -----------------------
+# cars/car1-trb1/car1-trb1.xml unless marked [trb1] (categories/trb1.xml, where the car file
+# is silent). TORCS reads "rpm" values as rad/s (x 2 pi / 60).
+CAR_XML = "cars/car1-trb1/car1-trb1.xml"
+MASS_KG = 1150.0  # Car/mass
+FUEL_L = 94.0  # Car/initial fuel (TORCS adds the fuel's mass, 1 kg per l; fuel factor 0 keeps it)
+FRONT_WEIGHT = 0.52  # Car/front-rear weight repartition (front share)
+CG_HEIGHT_M = 0.25  # Car/GC height
+FRONT_AXLE_X, REAR_AXLE_X = 1.22, -1.42  # Front Axle/xpos, Rear Axle/xpos (m)
+HALF_TRACK_M = (0.84 + 0.80) / 2  # |ypos| of the front (0.84) and rear (0.80) wheels
+STEER_LOCK_DEG = 21.0  # Steer/steer lock
+RIM_IN = 18.0  # */rim diameter (in)
+FRONT_TYRE = (0.255, 0.40)  # Front * Wheel/tire width (m), tire height-width ratio
+REAR_TYRE = (0.330, 0.30)  # Rear * Wheel/tire width, tire height-width ratio
+GEARS = (3.0, 1.9, 1.4, 1.1, 0.9, 0.77)  # Gearbox/gears/1..6/ratio
+GEAR_EFF = (0.955, 0.957, 0.950, 0.983, 0.948, 0.940)  # Gearbox/gears/1..6/efficiency
+FINAL_DRIVE = 4.5  # Rear Differential/ratio
+DIFF_EFF = 0.9625  # Rear Differential/efficiency
+SHIFT_TIME_S = 0.15  # Gearbox/shift time
+TORQUE_RPM = (0, 1000, 2000, 3000, 4000, 5000, 6000, 7000, 8000, 9000, 10000)  # Engine/data
+TORQUE_NM = (100, 160, 190, 280, 350, 405, 443, 465, 483, 415, 360)  # points/*/rpm, Tq
+REV_LIMIT_RPM = 9152.0  # Engine/revs limiter
+REVS_MAX_RPM = 10000.0  # Engine/revs maxi
+IDLE_RPM = 900.0  # Engine/tickover
+TYRE_MU = 1.6  # */Wheel/mu
+MAX_PRESSURE_PA = 29000e3  # Brake System/max pressure (kPa)
+BRAKE_FRONT_SHARE = 0.54  # Brake System/front-rear brake repartition
+BRAKE_FRONT = (0.380, 50e-4, 0.4)  # Front * Brake/disk diameter (m), piston area (m2), mu
+BRAKE_REAR = (0.330, 25e-4, 0.4)  # Rear * Brake/disk diameter, piston area, mu
+CX, FRONT_AREA = 0.35, 1.92  # Aerodynamics/Cx, front area (m2)
+FRONT_CLIFT, REAR_CLIFT = 0.69, 0.7  # Aerodynamics/front Clift, rear Clift
+FRONT_WING = (0.25, 6.0)  # Front Wing/area (m2), angle (deg)
+REAR_WING = (0.7, 14.0)  # Rear Wing/area (m2), angle (deg)
+
+
+def _radius(tyre: tuple[float, float]) -> float:
+    """Wheel radius: rim radius + tyre height (width x aspect ratio), as TORCS's wheel.cpp."""
+    return RIM_IN * 0.0254 / 2 + tyre[0] * tyre[1]
+
+
+R_FRONT, R_REAR = _radius(FRONT_TYRE), _radius(REAR_TYRE)  # 0.3306 m, 0.3276 m
+WHEELBASE_M = FRONT_AXLE_X - REAR_AXLE_X  # 2.64 m
+
+
+def _brake_force_n() -> float:
+    """Full-pedal brake force at the contact patches: per wheel pressure x piston area x pad
+    mu x disk radius / wheel radius (TORCS's brake.cpp), front and rear pairs."""
+    front = 2 * MAX_PRESSURE_PA * BRAKE_FRONT_SHARE * BRAKE_FRONT[1] * BRAKE_FRONT[2] \
+        * BRAKE_FRONT[0] / 2 / R_FRONT
+    rear = 2 * MAX_PRESSURE_PA * (1 - BRAKE_FRONT_SHARE) * BRAKE_REAR[1] * BRAKE_REAR[2] \
+        * BRAKE_REAR[0] / 2 / R_REAR
+    return front + rear  # ~49 kN: far above the grip, so a full pedal locks the wheels
+
+
+# Fitted to real TORCS (benchmarks/sim_vs_torcs.py measures the traces): least squares on
+# the speed traces of car1-trb1 on e-track-2's start straight (asphalt, friction 1.2) at the
+# TORCS steps' own dt: a launch at full throttle from the grid (10 s), full braking from 100
+# and 200 km/h (the wheels lock) and coasting in gear from 200 km/h, with the constants above
+# fixed. Results, and what the XML says:
+# - MU 2.05: the locked-wheel deceleration at zero speed is 20.1 m/s^2 (TORCS: tyre mu 1.6 x
+#   road friction 1.2 = 1.92 peak; its magic-formula curve and camber give a little more);
+# - DOWNFORCE 2.33 N/(m/s)^2: the deceleration rises as 0.0041 u^2 at full brake (the XML's
+#   body Clift 0.69 + 0.70 plus the wings' 4 rho A sin(angle), 0.13 + 0.83, give 2.35);
+# - DRAG 0.38 N/(m/s)^2 (the XML: 0.5 rho Cx A = 0.41; wings add rho A sin(angle)), ROLLING
+#   0.0043 g (TORCS: load x the surface's 0.001 plus the tyres' own; the track's grade, which
+#   this flat car lacks, is folded in);
+# - TORQUE_GAIN 1.00: the XML's torque curve holds within 1 % at the engine speed TORCS
+#   reports (turbo and clutch add nothing measurable under full throttle);
+# - ENGINE_BRAKE 1.02: coasting in gear from 200 km/h (2.3 m/s^2 against 1.9 in neutral);
+# - DRIVE_SLIP 0.065: TORCS's engine runs 4.6 % (2nd), 3.4 % (3rd), 2.2 % (4th) above the
+#   rear wheels' rolling speed under full throttle, ~ proportional to F_d / (mu N_r);
+# - SLIP_GAIN: TORCS's speedY against yaw rate and speed on a scripted lap.
+MU, ROLLING = 2.05, 0.0043
+DOWNFORCE, DRAG = 2.33, 0.38
+TORQUE_GAIN, ENGINE_BRAKE = 1.0, 1.02
+SLIP_GAIN, DRIVE_SLIP = 0.0004, 0.065
 
 # Off-road surface, from TORCS 1.3.7's own data and physics. simuv2's wheel.cpp
 # (SimWheelUpdateForce) multiplies the tyre grip by the surface's "friction" (kFriction) and
@@ -79,21 +185,28 @@ class CarParams:
 # mu * 0.4 / 1.2 and rolling + (0.01 - 0.001) (TORCS's rolling force is linear in kRollRes).
 ROAD_FRICTION, ROAD_ROLLRES = 1.2, 0.001
 GRASS_FRICTION, GRASS_ROLLRES = 0.4, 0.01
-MU, ROLLING = 1.25, 0.015
-MU_OFFROAD = MU * GRASS_FRICTION / ROAD_FRICTION  # 0.4167
-ROLLING_OFFROAD = ROLLING + (GRASS_ROLLRES - ROAD_ROLLRES)  # 0.024
+MU_OFFROAD = MU * GRASS_FRICTION / ROAD_FRICTION
+ROLLING_OFFROAD = ROLLING + (GRASS_ROLLRES - ROAD_ROLLRES)
 
 
 def default_car(**overrides: float) -> CarParams:
-    """car1-trb1-like constants; keyword overrides replace fields (see :class:`CarParams`)."""
+    """car1-trb1's constants (see the module's tables); keyword overrides replace fields."""
     f = lambda v: jnp.asarray(v, dtype=jnp.float32)  # noqa: E731
     base = dict(
-        mass=1150.0, wheelbase=2.6, half_track=0.8, steer_lock=0.366, wheel_radius=0.33,
-        gear_ratios=[3.82 * 4.5, 2.15 * 4.5, 1.56 * 4.5, 1.21 * 4.5, 0.97 * 4.5, 0.8 * 4.5],
-        torque_max=500.0, power_max=330_000.0, rev_limit=940.0, idle=94.2,
-        shift_up=0.92, shift_down=0.55, brake_decel=14.0, mu=MU, mu_offroad=MU_OFFROAD,
-        downforce=2.2, drag=0.42, rolling=ROLLING, rolling_offroad=ROLLING_OFFROAD,
-        slip_tau=0.05, rear_weight=0.55, spin_gain=0.4, yaw_grip=1.15,
+        mass=MASS_KG + FUEL_L, wheelbase=WHEELBASE_M, half_track=HALF_TRACK_M,
+        steer_lock=math.radians(STEER_LOCK_DEG), wheel_radius=R_REAR,
+        wheel_radius_front=R_FRONT,
+        gear_ratios=[g * FINAL_DRIVE for g in GEARS],
+        gear_eff=[e * DIFF_EFF for e in GEAR_EFF],
+        torque_omega=[r * RPM for r in TORQUE_RPM], torque=list(TORQUE_NM),
+        torque_gain=TORQUE_GAIN, engine_brake=ENGINE_BRAKE,
+        rev_limit=REV_LIMIT_RPM * RPM, revs_max=REVS_MAX_RPM * RPM, idle=IDLE_RPM * RPM,
+        shift_time=SHIFT_TIME_S, brake_force=_brake_force_n(),
+        mu=MU, mu_offroad=MU_OFFROAD, downforce=DOWNFORCE,
+        rear_downforce=DOWNFORCE * REAR_CLIFT / (FRONT_CLIFT + REAR_CLIFT),
+        drag=DRAG, rolling=ROLLING, rolling_offroad=ROLLING_OFFROAD,
+        rear_weight=1.0 - FRONT_WEIGHT, cg_height=CG_HEIGHT_M,
+        slip_tau=0.05, slip_gain=SLIP_GAIN, drive_slip=DRIVE_SLIP, yaw_grip=1.15,
     )
     unknown = set(overrides) - set(base)
     if unknown:
@@ -113,28 +226,30 @@ class CarState:
     v: jax.Array
     yaw_rate: jax.Array
     gear: jax.Array
+    shift: jax.Array  # s left in the current gear shift (no drive meanwhile)
     omega: jax.Array
     wheel_spin: jax.Array  # [4] rad/s: FR, FL, RR, RL
 
 
 def car_at_rest(x: jax.Array, y: jax.Array, yaw: jax.Array, car: CarParams) -> CarState:
-    """A car standing still at a pose, first gear, engine idling."""
+    """A car standing still at a pose, engaging first gear (a shift, as TORCS's first step
+    out of neutral), engine idling."""
     z = jnp.zeros((), jnp.float32)
     return CarState(x=jnp.asarray(x, jnp.float32), y=jnp.asarray(y, jnp.float32),
                     yaw=jnp.asarray(yaw, jnp.float32), u=z, v=z, yaw_rate=z,
-                    gear=jnp.ones((), jnp.int32), omega=car.idle + z,
+                    gear=jnp.ones((), jnp.int32), shift=car.shift_time + z, omega=car.idle + z,
                     wheel_spin=jnp.zeros((4,), jnp.float32))
 
 
 def _gear(gear: jax.Array, u: jax.Array, car: CarParams) -> jax.Array:
-    """Automatic gearbox with hysteresis (gears 1..6)."""
-    n = car.gear_ratios.shape[0]
-    wheel = u / car.wheel_radius
-    ratio = car.gear_ratios[gear - 1]
-    lower = car.gear_ratios[jnp.maximum(gear - 2, 0)]
-    up = (wheel * ratio > car.shift_up * car.rev_limit) & (gear < n)
-    down = (wheel * lower < car.shift_down * car.rev_limit) & (gear > 1)
-    return jnp.where(up, gear + 1, jnp.where(down, gear - 1, gear))
+    """The shared gearbox rule (``sim_track.gearbox``) at speed u (m/s); gears 1..6."""
+    del gear, car
+    return gearbox.gear_for(u * 3.6, xp=jnp)
+
+
+def full_torque(omega: jax.Array, car: CarParams) -> jax.Array:
+    """Full-throttle engine torque (N m) at engine speed omega (rad/s): the XML's curve."""
+    return car.torque_gain * jnp.interp(omega, car.torque_omega, car.torque)
 
 
 def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
@@ -144,44 +259,64 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     steer, accel, brake = action[0], action[1], action[2]
     mu = jnp.where(off_road, car.mu_offroad, car.mu)
     rolling = jnp.where(off_road, car.rolling_offroad, car.rolling)
+    m = car.mass
     u, v = st.u, st.v
+    u2 = u * u
+
     gear = _gear(st.gear, u, car)
+    shift = jnp.where(gear != st.gear, car.shift_time, jnp.maximum(st.shift - dt, 0.0))
     ratio = car.gear_ratios[gear - 1]
-    wheel = u / car.wheel_radius
-    omega_drive = wheel * ratio
-    f_engine = jnp.minimum(car.torque_max * ratio / car.wheel_radius,
-                           car.power_max / jnp.maximum(u, 1.0))
-    f_engine = jnp.where(omega_drive < car.rev_limit, accel * f_engine, 0.0)
-    a_grip = mu * (G + car.downforce * u * u / car.mass)
-    a_drive_req = f_engine / car.mass
-    a_drive = jnp.minimum(a_drive_req, car.rear_weight * a_grip)
-    a_brake = jnp.minimum(brake * car.brake_decel, a_grip)
-    a_resist = car.drag * u * u / car.mass + rolling * G * (u > 0.0)
-    a_long_tyre = jnp.abs(a_drive - a_brake)
+    eta = car.gear_eff[gear - 1]
+    w_wheel = u / car.wheel_radius * ratio
+    n_rear = car.rear_weight * m * G + car.rear_downforce * u2
+    # the drive slip of the rear tyres runs the engine faster than the wheels' rolling speed
+    # (TORCS: 2-5 % under full throttle); one fixed-point pass finds the slip at its torque
+    slip_k = car.drive_slip * accel * ratio * eta / (car.wheel_radius * mu * n_rear)
+    slip = slip_k * full_torque(jnp.maximum(car.idle, w_wheel), car)
+    w_e = jnp.maximum(car.idle, w_wheel * (1.0 + slip))
+    t_max = full_torque(w_e, car)
+    k_b = car.engine_brake * (w_e - car.idle) / (car.revs_max - car.idle)
+    throttle = jnp.where(w_e < car.rev_limit, accel, 0.0)
+    torque = t_max * (throttle * (1.0 + k_b) - k_b)
+    f_engine = jnp.where(shift > 0.0, 0.0, torque * ratio * eta / car.wheel_radius)
+
+    # grip: load-dependent limits (downforce, and the drive's own load transfer on the rear)
+    f_grip = mu * (m * G + car.downforce * u2)
+    f_trac = mu * n_rear / (1.0 - mu * car.cg_height / car.wheelbase)
+    f_drive = jnp.clip(f_engine, -f_trac, f_trac)
+    f_brake_req = brake * car.brake_force
+    f_brake = jnp.minimum(f_brake_req, f_grip)
+    f_resist = car.drag * u2 + rolling * m * G * (u > 0.0)
+    f_long = jnp.clip(f_drive - f_brake, -f_grip, f_grip)
+    a_grip = f_grip / m
+    a_long_tyre = f_long / m
     a_lat_max = jnp.sqrt(jnp.maximum(a_grip * a_grip - a_long_tyre * a_long_tyre, 0.0))
 
     delta = steer * car.steer_lock
     r_max = car.yaw_grip * a_lat_max / jnp.maximum(u, 1.0)
     r = jnp.clip(u * jnp.tan(delta) / car.wheelbase, -r_max, r_max)
-    a_req = u * r - v / jnp.maximum(car.slip_tau, dt)
-    a_lat = jnp.clip(a_req, -a_lat_max, a_lat_max)
-    du = a_drive - a_brake - a_resist + v * r
+    l_r = (1.0 - car.rear_weight) * car.wheelbase
+    v_star = r * (l_r - car.slip_gain * u2)
+    tau = jnp.maximum(car.slip_tau, dt)
+    a_lat = jnp.clip(u * r + (v_star - v) / tau, -a_lat_max, a_lat_max)
+    du = (f_long - f_resist) / m + (v - v_star) * r  # the steady sideslip costs no speed
     dv = a_lat - u * r
     u_new = jnp.maximum(u + dt * du, 0.0)
     v_new = v + dt * dv
-    v_new = jnp.where(u_new + jnp.abs(v_new) < 1e-3, 0.0, v_new)
+    v_new = jnp.where(u_new < 0.1, 0.0, v_new)
     yaw = st.yaw + dt * r
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     x = st.x + dt * (u_new * c - v_new * s)
     y = st.y + dt * (u_new * s + v_new * c)
 
-    spin = car.spin_gain * jnp.maximum(a_drive_req - a_drive, 0.0)  # m/s of extra slip
-    lock = jnp.clip((brake * car.brake_decel - a_grip) / car.brake_decel, 0.0, 1.0)
+    slip = car.drive_slip * jnp.maximum(f_drive, 0.0) / (mu * n_rear)  # slip ratio
+    spin = jnp.maximum(f_engine - f_drive, 0.0) / m  # m/s the traction limit refuses
+    locked = f_brake_req > f_grip
     side = r * car.half_track
-    contact = jnp.stack([u_new + side, u_new - side, u_new + side, u_new - side])
-    driven = jnp.array([0.0, 0.0, 1.0, 1.0], jnp.float32)
-    wheel_spin = jnp.maximum(contact + driven * spin, 0.0) * (1.0 - lock) / car.wheel_radius
-    omega = jnp.maximum(car.idle, (u_new + spin) / car.wheel_radius * ratio)
-    omega = jnp.minimum(omega, car.rev_limit * 1.02)
-    return CarState(x=x, y=y, yaw=yaw, u=u_new, v=v_new, yaw_rate=r, gear=gear, omega=omega,
-                    wheel_spin=wheel_spin)
+    front = jnp.stack([u_new + side, u_new - side]) / car.wheel_radius_front
+    rear = (jnp.stack([u_new + side, u_new - side]) * (1.0 + slip) + spin) / car.wheel_radius
+    wheel_spin = jnp.where(locked, 0.0, jnp.maximum(jnp.concatenate([front, rear]), 0.0))
+    omega = jnp.maximum(car.idle, (u_new * (1.0 + slip) + spin) / car.wheel_radius * ratio)
+    omega = jnp.minimum(jnp.where(locked, car.idle, omega), car.revs_max)
+    return CarState(x=x, y=y, yaw=yaw, u=u_new, v=v_new, yaw_rate=r, gear=gear, shift=shift,
+                    omega=omega, wheel_spin=wheel_spin)

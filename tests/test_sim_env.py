@@ -143,9 +143,10 @@ def test_vmap_over_both_tracks_matches_single_runs():
 
 
 def test_truncation_and_auto_reset():
-    params = ENV.default_params("aalborg", max_steps=5)
+    # 10 steps: the first 0.15 s engage first gear (no drive, as TORCS out of neutral)
+    params = ENV.default_params("aalborg", max_steps=10)
     obs, st = ENV.reset(jax.random.key(0), params)
-    for i in range(5):
+    for i in range(10):
         obs, st, r, te, tr, info = STEP(jax.random.key(i), st, jnp.array([0.0, 1.0, 0.0]),
                                         params)
     assert bool(tr) and not bool(te)

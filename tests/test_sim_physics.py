@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from sim_track import gearbox
 from sim_track.car import car_at_rest, car_step, default_car
 
 DT = jnp.float32(0.02)
@@ -24,11 +25,14 @@ def _drive(car, state, action, n):
 
 
 def _moving(car, u, yaw=0.0):
-    return car_at_rest(0.0, 0.0, yaw, car).replace(u=jnp.float32(u))
+    """A car at speed u in the shared gearbox's gear for it, not shifting."""
+    return car_at_rest(0.0, 0.0, yaw, car).replace(
+        u=jnp.float32(u), gear=gearbox.gear_for(3.6 * jnp.float32(u), xp=jnp),
+        shift=jnp.float32(0.0))
 
 
 def test_straight_line_at_constant_speed():
-    car = default_car(drag=0.0, rolling=0.0)
+    car = default_car(drag=0.0, rolling=0.0, engine_brake=0.0)
     tr = _drive(car, _moving(car, 20.0, yaw=0.3), [0.0, 0.0, 0.0], 250)
     np.testing.assert_allclose(np.asarray(tr.u), 20.0, rtol=1e-6)
     np.testing.assert_allclose(np.asarray(tr.yaw), 0.3, atol=1e-7)
@@ -39,18 +43,22 @@ def test_straight_line_at_constant_speed():
 
 
 def test_constant_steer_traces_the_kinematic_circle():
-    car = default_car(drag=0.0, rolling=0.0)
+    car = default_car(drag=0.0, rolling=0.0, engine_brake=0.0)
     steer = 0.5
-    radius = float(car.wheelbase / np.tan(steer * car.steer_lock))
+    radius = float(car.wheelbase / np.tan(steer * car.steer_lock))  # of the rear axle
+    l_r = float((1.0 - car.rear_weight) * car.wheelbase)  # centre of mass to rear axle
     u = 6.0  # slow: the grip limit is far away
     n = int(2 * np.pi * radius / u / 0.02)
     tr = _drive(car, _moving(car, u), [steer, 0.0, 0.0], n)
     x, y = np.asarray(tr.x), np.asarray(tr.y)
-    # left turn from the origin heading +x: centre at (0, R)
-    r = np.hypot(x, y - radius)
-    assert np.abs(r - radius).max() < 0.02 * radius
+    # left turn from the origin heading +x: the rear axle (l_r behind) circles (-l_r, R),
+    # the centre of mass at sqrt(R^2 + l_r^2) from it
+    r = np.hypot(x + l_r, y - radius)
+    assert np.abs(r - np.hypot(radius, l_r)).max() < 0.02 * radius
     assert np.hypot(x[-1], y[-1]) < 0.05 * radius  # back where it started
-    assert np.abs(np.asarray(tr.v)).max() < 0.05
+    # slow: the sideslip is the kinematic one, v = r l_r (to the inside)
+    v_kin = u / radius * l_r
+    np.testing.assert_allclose(np.asarray(tr.v)[20:], v_kin, rtol=0.05)
 
 
 def test_braking_stops_the_car():
@@ -60,7 +68,8 @@ def test_braking_stops_the_car():
     assert u[-1] == 0.0 and u.min() >= 0.0
     assert np.all(np.diff(u) <= 1e-6)
     stop = float(tr.x[-1])
-    assert 30.0**2 / (2 * 20.0) < stop < 30.0**2 / (2 * 8.0)  # 8 .. 20 m/s^2 average
+    # locked wheels: mu g = 20 m/s^2 at rest, more with the downforce at speed (TORCS: 20-31)
+    assert 30.0**2 / (2 * 25.0) < stop < 30.0**2 / (2 * 19.0)
     assert np.ptp(np.asarray(tr.x[-50:])) == 0.0  # stays stopped
 
 
@@ -70,7 +79,7 @@ def test_grip_limit_makes_a_too_fast_corner_slide():
     kin_radius = float(car.wheelbase / np.tan(steer * car.steer_lock))
     slow = _drive(car, _moving(car, 5.0), [steer, 0.0, 0.0], 100)
     fast = _drive(car, _moving(car, 35.0), [steer, 0.0, 0.0], 50)
-    assert np.abs(np.asarray(slow.v)).max() < 0.05
+    assert np.abs(np.asarray(slow.v)).max() < 0.5  # within grip: a little sideslip
     v = np.asarray(fast.v)
     assert v.min() < -1.0  # slides to the outside (right) of a left turn
     # the path bends far less than the kinematic radius asks
@@ -85,16 +94,19 @@ def test_gearbox_and_engine_speed():
     car = default_car()
     tr = _drive(car, car_at_rest(0.0, 0.0, 0.0, car), [0.0, 1.0, 0.0], 1500)
     gear = np.asarray(tr.gear)
+    u = np.asarray(tr.u)
     assert gear[0] == 1 and gear[-1] >= 5
-    assert np.all(np.diff(gear) >= 0)  # only up-shifts under full throttle on a straight
+    # the shared rule: the gear for the speed at the start of each step
+    np.testing.assert_array_equal(gear[1:], gearbox.gear_for(3.6 * u[:-1]))
     omega = np.asarray(tr.omega)
     assert omega.min() >= float(car.idle) - 1e-3
-    assert omega.max() <= 1.02 * float(car.rev_limit) + 1e-3
-    u = np.asarray(tr.u)
-    assert 60.0 < u[-1] < 100.0  # 216 .. 360 km/h after 30 s
+    assert omega.max() <= float(car.revs_max) + 1e-3
+    # the speed rule has no hysteresis: the car tops out where a 0.15 s shift without drive
+    # drops it back below a threshold (TORCS: 140 km/h on e-track-2; here 170)
+    assert 130.0 / 3.6 < u[-1] < 175.0 / 3.6
     spin = np.asarray(tr.wheel_spin)
-    np.testing.assert_allclose(spin[:, 0], u / float(car.wheel_radius), rtol=1e-5)
-    assert np.all(spin[:50, 2] > spin[:50, 0])  # rear wheels spin when launching
+    np.testing.assert_allclose(spin[:, 0], u / float(car.wheel_radius_front), rtol=1e-5)
+    assert np.all(spin[10:50, 2] > 1.02 * spin[10:50, 0])  # rear wheels slip when launching
 
 
 def test_wheel_speeds_in_a_turn():

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_track import gearbox as sgearbox
 from sim_track import obs as sobs
 
 MAX_DATAGRAM = 1000  # as SCR's UDP_MSGLEN and the robot's limit for client datagrams
@@ -281,10 +282,11 @@ def sensors_to_obs(sensors: dict[str, tuple[float, ...]]) -> np.ndarray:
     )
 
 
-GEAR_UP_KMH = (50.0, 80.0, 110.0, 140.0, 170.0)  # gym_torcs' automatic gearbox
+GEAR_UP_KMH = sgearbox.GEAR_UP_KMH  # the shared gearbox rule (sim_track.gearbox)
 
 
 def auto_gear(speed_x_kmh: float | np.ndarray) -> int | np.ndarray:
-    """Gear by speed as the common gym_torcs client: 1, then +1 above 50/80/110/140/170 km/h."""
-    g = 1 + np.searchsorted(np.asarray(GEAR_UP_KMH), np.asarray(speed_x_kmh), side="left")
+    """Gear by speed, ``sim_track.gearbox.gear_for`` (the JAX car's rule): 1, then +1 above
+    50/80/110/140/170 km/h, as the common gym_torcs client."""
+    g = sgearbox.gear_for(np.asarray(speed_x_kmh, np.float64))
     return int(g) if np.ndim(g) == 0 else g.astype(np.int32)

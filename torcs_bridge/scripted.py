@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from torcs_bridge import protocol
+from sim_track.gearbox import gear_for_float
 
 
 def follow_axis(
@@ -21,9 +21,5 @@ def follow_axis(
 
 
 def gear_for(speed_x: float) -> int:
-    """protocol.auto_gear for one speed, without NumPy overhead."""
-    g = 1
-    for up in protocol.GEAR_UP_KMH:
-        if speed_x > up:
-            g += 1
-    return g
+    """The shared gearbox rule for one speed (``sim_track.gearbox.gear_for_float``)."""
+    return gear_for_float(speed_x)
