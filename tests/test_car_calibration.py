@@ -1,0 +1,115 @@
+"""The JAX car is car1-trb1: its constants match Debian's XML, both backends shift alike, and
+it brakes as real TORCS does (measured: full brake from 99.1 km/h stops in 17.0 m, 1.28 s)."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sim_track import car as car_lib
+from sim_track import gearbox
+from torcs_bridge import protocol, scripted
+
+DATA = Path("/usr/share/games/torcs")
+XML = DATA / car_lib.CAR_XML
+needs_xml = pytest.mark.skipif(not XML.is_file(), reason="Debian's torcs-data is not installed")
+
+# real TORCS (lockstep, e-track-2's start straight): full brake from 99.1 km/h
+TORCS_BRAKE_KMH, TORCS_STOP_M = 99.1, 17.0
+
+
+def _num(root: ET.Element, path: str, name: str) -> float:
+    sec = root
+    for part in path.split("/"):
+        sec = next(s for s in sec.findall("section") if s.get("name") == part)
+    return float(next(a for a in sec.findall("attnum") if a.get("name") == name).get("val"))
+
+
+@needs_xml
+def test_gear_ratios_equal_car1_trb1s():
+    root = ET.parse(XML).getroot()
+    gears = [_num(root, f"Gearbox/gears/{g}", "ratio") for g in range(1, 7)]
+    final = _num(root, "Rear Differential", "ratio")
+    car = car_lib.default_car()
+    np.testing.assert_allclose(np.asarray(car.gear_ratios), np.float32(np.array(gears) * final))
+    np.testing.assert_allclose(np.asarray(car.gear_ratios),
+                               [13.5, 8.55, 6.3, 4.95, 4.05, 3.465], rtol=1e-6)
+
+
+@needs_xml
+def test_shipped_constants_still_match_the_xml():
+    root = ET.parse(XML).getroot()
+    assert _num(root, "Car", "mass") == car_lib.MASS_KG
+    assert _num(root, "Car", "initial fuel") == car_lib.FUEL_L
+    assert _num(root, "Car", "front-rear weight repartition") == car_lib.FRONT_WEIGHT
+    assert _num(root, "Car", "GC height") == car_lib.CG_HEIGHT_M
+    assert _num(root, "Engine", "revs limiter") == car_lib.REV_LIMIT_RPM
+    assert _num(root, "Engine", "revs maxi") == car_lib.REVS_MAX_RPM
+    assert _num(root, "Engine", "tickover") == car_lib.IDLE_RPM
+    pts = [(_num(root, f"Engine/data points/{i}", "rpm"), _num(root, f"Engine/data points/{i}",
+            "Tq")) for i in range(1, 12)]
+    assert pts == list(zip(car_lib.TORQUE_RPM, car_lib.TORQUE_NM, strict=True))
+    assert [_num(root, f"Gearbox/gears/{g}", "efficiency") for g in range(1, 7)] == \
+        list(car_lib.GEAR_EFF)
+    assert _num(root, "Gearbox", "shift time") == car_lib.SHIFT_TIME_S
+    assert _num(root, "Steer", "steer lock") == car_lib.STEER_LOCK_DEG
+    assert _num(root, "Front Axle", "xpos") == car_lib.FRONT_AXLE_X
+    assert _num(root, "Rear Axle", "xpos") == car_lib.REAR_AXLE_X
+    for wheel, tyre in (("Front Right Wheel", car_lib.FRONT_TYRE),
+                        ("Rear Left Wheel", car_lib.REAR_TYRE)):
+        assert _num(root, wheel, "rim diameter") == car_lib.RIM_IN
+        assert _num(root, wheel, "tire width") / 1000 == tyre[0]
+        assert _num(root, wheel, "tire height-width ratio") == tyre[1]
+        assert _num(root, wheel, "mu") == car_lib.TYRE_MU
+    assert _num(root, "Brake System", "max pressure") * 1e3 == car_lib.MAX_PRESSURE_PA
+    assert _num(root, "Brake System", "front-rear brake repartition") == \
+        car_lib.BRAKE_FRONT_SHARE
+    assert _num(root, "Aerodynamics", "Cx") == car_lib.CX
+    assert _num(root, "Aerodynamics", "front area") == car_lib.FRONT_AREA
+    car = car_lib.default_car()
+    assert float(car.mass) == pytest.approx(1244.0)
+    assert float(car.wheel_radius) == pytest.approx(0.2286 + 0.099)  # 0.3276 m (TORCS: 0.3266
+    assert float(car.wheel_radius_front) == pytest.approx(0.2286 + 0.102)  # .. 0.3306 measured)
+    assert float(car.rev_limit) == pytest.approx(9152 * math.pi / 30)
+    assert float(car.steer_lock) == pytest.approx(0.3665, abs=1e-4)  # the SCR notes' 0.366
+
+
+def test_both_backends_pick_the_same_gear_for_the_same_speed():
+    kmh = np.concatenate([np.linspace(0.0, 260.0, 2601), np.array(gearbox.GEAR_UP_KMH),
+                          np.nextafter(np.array(gearbox.GEAR_UP_KMH), 1e9)])
+    jax_car = np.asarray(jax.vmap(lambda v: car_lib._gear(jnp.int32(1), v / 3.6,
+                                                          car_lib.default_car()))(
+        jnp.asarray(kmh, jnp.float32)))
+    f32 = np.float32(kmh).astype(np.float64)  # the JAX car's own float32 speeds
+    pool = np.array([scripted.gear_for(v) for v in f32])  # what the TORCS pool sends
+    np.testing.assert_array_equal(jax_car, pool)
+    np.testing.assert_array_equal(protocol.auto_gear(f32), pool)
+    assert protocol.GEAR_UP_KMH is gearbox.GEAR_UP_KMH  # defined once
+    assert pool.min() == 1 and pool.max() == 6 and np.all(np.diff(pool[:2601]) >= 0)
+
+
+def test_braking_from_100_kmh_stops_within_the_calibrated_distance():
+    car = car_lib.default_car()
+    u0 = TORCS_BRAKE_KMH / 3.6
+    st = car_lib.car_at_rest(0.0, 0.0, 0.0, car).replace(
+        u=jnp.float32(u0), gear=gearbox.gear_for(jnp.float32(TORCS_BRAKE_KMH), xp=jnp),
+        shift=jnp.float32(0.0))
+    a = jnp.asarray([0.0, 0.0, 1.0], jnp.float32)
+
+    def body(s, _):
+        s = car_lib.car_step(s, a, car, jnp.float32(0.02))
+        return s, s.u
+
+    st, us = jax.lax.scan(body, st, None, length=150)
+    us = np.asarray(us)
+    stop_t = 0.02 * (int(np.argmax(us == 0.0)) + 1)
+    assert us[-1] == 0.0
+    assert float(st.x) == pytest.approx(TORCS_STOP_M, rel=0.10)  # the issue's 10 %
+    assert stop_t == pytest.approx(1.28, rel=0.10)
+    assert np.all(np.asarray(st.wheel_spin) == 0.0)  # locked, as TORCS's wheels
