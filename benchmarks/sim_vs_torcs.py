@@ -1,0 +1,362 @@
+"""The JAX car (sim_track) against real TORCS's car1-trb1 (lockstep), manoeuvre by manoeuvre.
+
+    python -m benchmarks.sim_vs_torcs [--quick]
+
+Same inputs in both backends: a launch at full throttle from the grid (speed and gear every
+0.5 s for 10 s), full braking from 100 and 200 km/h (stopping time and distance, speed
+trace), coasting in gear from 200 km/h (drag and engine braking), rpm in each gear at fixed
+speeds, and the project's scripted driver (``sim_track.scripted``) for a lap of Aalborg and
+of Alpine-1 (lap time, distance). Straight-line manoeuvres run on e-track-2's 600 m start
+straight (TORCS; the JAX car on a flat straight, steer 0; TORCS steers to the axis); both
+gearboxes follow ``sim_track.gearbox``, except that TORCS reaches 200 km/h by shifting at
+8500 rpm (the speed rule's gearbox hunts at 140 km/h under full throttle, see there) and
+the JAX car starts those manoeuvres at TORCS's speed. The JAX car steps 0.02 s, TORCS at its
+own period (0.020-0.022 s): traces are compared at the same simulated times.
+
+Writes ``benchmarks/results/sim_vs_torcs.json`` (``metrics``: name, unit, torcs, jaxsim,
+rel_error, tolerance, ok; ``pending``: what is not measured yet) and overlay plots next to
+it. Tolerances are issue 13's: speed traces within 10 % at every sample (relative to
+max(TORCS speed, 20 km/h), so a trace near standstill is not judged on km/h fractions),
+stopping distances and the cornering limit within 10 %, rpm within 5 % in the same gear,
+scripted lap times within 5 %.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sim_track import car as car_lib
+from sim_track import gearbox
+from sim_track.env import SimTrackEnv, lap_length
+from sim_track.scripted import scripted_action
+from torcs_bridge import protocol
+from torcs_bridge.client import EpisodeOver, ScrClient
+from torcs_bridge.launcher import RaceConfig, TorcsProcess
+
+RESULTS = Path(__file__).parent / "results" / "sim_vs_torcs.json"
+STRAIGHT = "e-track-2"
+DT = 0.02
+SHIFT_RPM = 8500.0  # SCR units (rad/s x 10): TORCS's way up to 200 km/h
+
+
+# ---- real TORCS ----------------------------------------------------------------------------
+def torcs_run(track: str, policy, n_steps: int) -> list[dict[str, Any]]:
+    """Drive one TORCS episode with ``policy(sensors, k) -> (steer, accel, brake, gear)``."""
+    proc = TorcsProcess(RaceConfig(track=track, laps=3))
+    cli = ScrClient(proc.port, alive=proc.alive, timeout_s=20)
+    angles = tuple(-a for a in protocol.sobs.DEFAULT_RANGEFINDER_ANGLES_DEG)  # SCR: + right
+    rec: list[dict[str, Any]] = []
+    try:
+        cli.identify(angles, timeout_s=30)
+        s = cli.recv_sensors()
+        for k in range(n_steps):
+            cmd = policy(s, k)
+            s = cli.step(*cmd)
+            rec.append({"t": s["curLapTime"][0],
+                        "v": s["speedX"][0], "vy": s["speedY"][0], "rpm": s["rpm"][0],
+                        "gear": s["gear"][0], "dist": s["distRaced"][0],
+                        "from_start": s["distFromStart"][0], "pos": s["trackPos"][0],
+                        "cmd": cmd, "sensors": s})
+        cli.end_episode(wait_s=2)
+    except EpisodeOver:
+        pass
+    finally:
+        cli.close()
+        proc.close()
+    return rec
+
+
+def _axis(s) -> float:
+    return max(-1.0, min(1.0, s["angle"][0] * 10 / math.pi - s["trackPos"][0] * 0.1))
+
+
+def _rpm_gear(s) -> int:
+    g = max(1, int(s["gear"][0]))
+    return g + 1 if s["rpm"][0] > SHIFT_RPM and g < 6 else g
+
+
+def _then(v0: float, after):
+    """Full throttle (rpm shifts) until speedX >= v0, then ``after(s)``; records the onset."""
+    st: dict[str, int] = {}
+
+    def pol(s, k):
+        if "k" not in st and s["speedX"][0] >= v0:
+            st["k"] = k
+        if "k" in st:
+            return after(s)
+        return _axis(s), 1.0, 0.0, _rpm_gear(s)
+    return pol, st
+
+
+# ---- the JAX car on a flat straight --------------------------------------------------------
+@jax.jit
+def _jax_straight(car, u0, acts):
+    st = car_lib.car_at_rest(0.0, 0.0, 0.0, car)
+    st = jax.lax.cond(u0 > 0, lambda s: s.replace(
+        u=u0, gear=gearbox.gear_for(3.6 * u0, xp=jnp), shift=jnp.float32(0.0)),
+        lambda s: s, st)
+
+    def body(s, a):
+        s = car_lib.car_step(s, a, car, jnp.float32(DT))
+        return s, (3.6 * s.u, s.x, 10.0 * s.omega, s.gear)
+    return jax.lax.scan(body, st, acts)[1]
+
+
+def jax_straight(u0_kmh: float, accel: float, brake: float, n: int) -> dict[str, np.ndarray]:
+    """Speed (km/h), distance, rpm, gear every DT under constant pedals."""
+    acts = jnp.tile(jnp.asarray([0.0, accel, brake], jnp.float32), (n, 1))
+    v, x, rpm, g = _jax_straight(car_lib.default_car(), jnp.float32(u0_kmh / 3.6), acts)
+    return {"t": DT * np.arange(1, n + 1), "v": np.asarray(v), "dist": np.asarray(x),
+            "rpm": np.asarray(rpm), "gear": np.asarray(g)}
+
+
+# ---- metrics -------------------------------------------------------------------------------
+def metric(name: str, unit: str, torcs: float, jaxsim: float, tol: float,
+           rel: float | None = None) -> dict[str, Any]:
+    """One entry of ``metrics``."""
+    rel = abs(jaxsim - torcs) / max(abs(torcs), 1e-9) if rel is None else rel
+    return {"name": name, "unit": unit, "torcs": float(torcs), "jaxsim": float(jaxsim),
+            "rel_error": float(rel), "tolerance": tol, "ok": bool(rel <= tol)}
+
+
+def trace_metric(name: str, t_s: np.ndarray, tv: np.ndarray, tt: np.ndarray, jv: np.ndarray,
+                 jt: np.ndarray) -> dict[str, Any]:
+    """Worst relative speed error over the sample times ``t_s``."""
+    a, b = np.interp(t_s, tt, tv), np.interp(t_s, jt, jv)
+    rel = np.abs(b - a) / np.maximum(np.abs(a), 20.0)
+    m = metric(name, "km/h (worst sample)", float(a[np.argmax(rel)]), float(b[np.argmax(rel)]),
+               0.10, float(rel.max()))
+    m["samples"] = {"t_s": t_s.tolist(), "torcs": a.round(2).tolist(),
+                    "jaxsim": b.round(2).tolist()}
+    return m
+
+
+def _stop(t: np.ndarray, v: np.ndarray, d: np.ndarray) -> tuple[float, float]:
+    i = int(np.argmax(v < 0.5))
+    return float(t[i]), float(d[i])
+
+
+def straight_line(quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Launch, braking from 100 and 200 km/h, coasting: metrics and traces for the plots."""
+    out, traces = [], {}
+    # launch from the grid, the shared gearbox in both
+    rec = torcs_run(STRAIGHT, lambda s, k: (_axis(s), 1.0, 0.0,
+                                            gearbox.gear_for_float(s["speedX"][0])), 500)
+    tt, tv = np.array([r["t"] for r in rec]), np.array([r["v"] for r in rec])
+    tg = np.array([r["gear"] for r in rec])
+    j = jax_straight(0.0, 1.0, 0.0, 500)
+    ts = np.arange(0.5, 10.01, 0.5)
+    out.append(trace_metric("launch speed trace (0.5 s samples, 10 s)", ts, tv, tt, j["v"], j["t"]))
+    gi = np.interp(ts, tt, tg).round(), np.interp(ts, j["t"], j["gear"]).round()
+    out[-1]["samples"]["gear_torcs"], out[-1]["samples"]["gear_jaxsim"] = (
+        gi[0].tolist(), gi[1].tolist())
+    for t1 in (1.0, 5.0, 10.0):
+        out.append(metric(f"launch speed at {t1:.0f} s", "km/h", float(np.interp(t1, tt, tv)),
+                          float(np.interp(t1, j["t"], j["v"])), 0.10))
+    traces["launch"] = (tt, tv, j["t"], j["v"])
+    for v0, n in ((100.0, 400), (200.0, 900)):
+        pol, st = _then(v0, lambda s: (_axis(s), 0.0, 1.0,
+                                       gearbox.gear_for_float(s["speedX"][0])))
+        rec = torcs_run(STRAIGHT, pol, n)
+        k0 = st["k"]
+        r0 = rec[k0 - 1]  # the message the braking decision saw
+        tt = np.array([r["t"] for r in rec[k0:]]) - r0["t"]
+        tv = np.array([r["v"] for r in rec[k0:]])
+        td = np.array([r["dist"] for r in rec[k0:]]) - r0["dist"]
+        j = jax_straight(r0["v"], 0.0, 1.0, int(4.0 / DT))
+        t_stop, d_stop = _stop(tt, tv, td)
+        j_stop, jd_stop = _stop(j["t"], j["v"], j["dist"])
+        tag = f"{r0['v']:.0f} km/h"
+        out.append(metric(f"full brake from {tag}: stopping distance", "m", d_stop, jd_stop, 0.10))
+        out.append(metric(f"full brake from {tag}: stopping time", "s", t_stop, j_stop, 0.10))
+        ts = np.arange(0.25, t_stop, 0.25)
+        out.append(trace_metric(f"full brake from {tag}: speed trace (0.25 s)", ts, tv, tt,
+                                j["v"], j["t"]))
+        traces[f"brake{v0:.0f}"] = (tt, tv, j["t"], j["v"])
+    pol, st = _then(200.0, lambda s: (_axis(s), 0.0, 0.0,
+                                      gearbox.gear_for_float(s["speedX"][0])))
+    rec = torcs_run(STRAIGHT, pol, 880)
+    k0 = st["k"]
+    r0 = rec[k0 - 1]
+    tt = np.array([r["t"] for r in rec[k0:]]) - r0["t"]
+    tv = np.array([r["v"] for r in rec[k0:]])
+    j = jax_straight(r0["v"], 0.0, 0.0, int(8.0 / DT))
+    ts = np.arange(0.5, min(8.0, tt[-1]) + 1e-6, 0.5)
+    out.append(trace_metric("coasting in gear from 200 km/h: speed trace (0.5 s, 8 s)", ts, tv,
+                            tt, j["v"], j["t"]))
+    traces["coast200"] = (tt, tv, j["t"], j["v"])
+    return out, traces
+
+
+def rpm_in_gears(quick: bool) -> list[dict[str, Any]]:
+    """Hold a speed in each gear (P control on the throttle): engine rpm (SCR units)."""
+    out = []
+    car = car_lib.default_car()
+    for tgt in (30.0, 65.0, 95.0, 125.0, 155.0, 185.0):
+        g_tgt = gearbox.gear_for_float(tgt)
+
+        def pol(s, k, tgt=tgt, g_tgt=g_tgt):
+            v = s["speedX"][0]
+            g = g_tgt if v > tgt - 4 else _rpm_gear(s)
+            return _axis(s), min(1.0, max(0.0, 0.5 + 0.2 * (tgt - v))), 0.0, g
+        rec = torcs_run(STRAIGHT, pol, 700 if quick else 900)
+        tail = rec[-50:]
+        tv = float(np.mean([r["v"] for r in tail]))
+        trpm = float(np.mean([r["rpm"] for r in tail]))
+        tacc = float(np.mean([r["cmd"][1] for r in tail]))
+        # the JAX car at the same speed, gear and throttle: one step from steady state
+        st = car_lib.car_at_rest(0.0, 0.0, 0.0, car).replace(
+            u=jnp.float32(tv / 3.6), gear=jnp.int32(g_tgt), shift=jnp.float32(0.0))
+        nxt = car_lib.car_step(st, jnp.asarray([0.0, tacc, 0.0], jnp.float32), car,
+                               jnp.float32(DT))
+        out.append(metric(f"rpm in gear {g_tgt} at {tv:.1f} km/h (throttle {tacc:.2f})",
+                          "SCR rpm (rad/s x 10)", trpm, 10.0 * float(nxt.omega), 0.05))
+    return out
+
+
+def scripted_laps(quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """sim_track.scripted's driver for a lap in both backends: lap time and distance."""
+    out, traces = [], {}
+    act = jax.jit(scripted_action)
+    env = SimTrackEnv()
+    step = jax.jit(env.step)
+    for track in ("aalborg", "alpine-1"):
+        params = env.default_params(track, rules="reference", max_steps=20_000,
+                                    no_progress_steps=0)
+        length = lap_length(params)
+        n_max = int(400.0 / DT)
+        obs, st = env.reset(jax.random.key(0), params)
+        jd, jpos, jvy = [], [], []
+        for k in range(n_max):
+            obs, st, r, term, trunc, info = step(jax.random.key(k), st, act(obs), params)
+            jd.append(float(info["distance_raced"]))
+            jpos.append(float(obs[20]))
+            jvy.append(float(obs[22]) * 300.0)
+            if jd[-1] >= length or bool(term):
+                break
+        j_time = DT * len(jd)
+        j_done = jd[-1] >= length
+
+        def pol(s, k):
+            a = np.asarray(act(jnp.asarray(protocol.sensors_to_obs(s), jnp.float32)))
+            return float(a[0]), float(a[1]), float(a[2]), gearbox.gear_for_float(s["speedX"][0])
+        lap_steps = int(400.0 / 0.02)
+        rec = []
+        proc_rec = torcs_run(track, lambda s, k: pol(s, k), lap_steps)
+        for r in proc_rec:
+            rec.append(r)
+            if r["dist"] >= length:
+                break
+        t_time = rec[-1]["t"]
+        t_done = rec[-1]["dist"] >= length
+        name = f"scripted driver, {track}: lap time"
+        if t_done and j_done:
+            out.append(metric(name, "s", t_time, j_time, 0.05))
+        else:
+            out.append({"name": name, "unit": "s", "torcs": t_time if t_done else None,
+                        "jaxsim": j_time if j_done else None, "rel_error": None,
+                        "tolerance": 0.05, "ok": False,
+                        "note": "a backend did not finish the lap"})
+        out.append(metric(f"scripted driver, {track}: distance in the lap's steps", "m",
+                          rec[-1]["dist"], jd[-1], 0.05))
+        t_vy = np.abs([r["vy"] for r in rec])
+        out.append({"name": f"scripted driver, {track}: |speedY| 95th percentile",
+                    "unit": "km/h", "torcs": float(np.percentile(t_vy, 95)),
+                    "jaxsim": float(np.percentile(np.abs(jvy), 95)), "rel_error": None,
+                    "tolerance": None, "ok": None, "note": "reported, no tolerance"})
+        traces[track] = (np.array([r["dist"] for r in rec]), np.array([r["pos"] for r in rec]),
+                         np.array(jd), np.array(jpos),
+                         np.array([r["t"] for r in rec]), np.array([r["v"] for r in rec]),
+                         DT * np.arange(1, len(jd) + 1))
+    return out, traces
+
+
+def plots(traces: dict[str, Any], folder: Path) -> list[str]:
+    """Overlay PNGs: speed vs time per manoeuvre; track position along each lap."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = []
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    for ax, key in zip(axes.flat, ("launch", "brake100", "brake200", "coast200"), strict=True):
+        tt, tv, jt, jv = traces[key]
+        ax.plot(tt, tv, label="TORCS car1-trb1")
+        ax.plot(jt, jv, "--", label="JAX car")
+        ax.set(title=key, xlabel="t (s)", ylabel="speedX (km/h)")
+        ax.set_xlim(0, max(tt[-1] if key != "brake200" else 3.0, 1.0))
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(folder / "sim_vs_torcs_speed.png", dpi=90)
+    plt.close(fig)
+    names.append("sim_vs_torcs_speed.png")
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7))
+    for col, track in enumerate(("aalborg", "alpine-1")):
+        td, tp, jd, jp, tt, tv, jt = traces[track]
+        axes[0, col].plot(td, tp, label="TORCS")
+        axes[0, col].plot(jd, jp, "--", label="JAX car")
+        axes[0, col].set(title=f"{track}: scripted lap", xlabel="distance (m)",
+                         ylabel="trackPos")
+        axes[0, col].legend()
+        axes[1, col].plot(td, tv, label="TORCS")
+        axes[1, col].set(xlabel="distance (m)", ylabel="speedX (km/h)")
+    fig.tight_layout()
+    fig.savefig(folder / "sim_vs_torcs_laps.png", dpi=90)
+    plt.close(fig)
+    names.append("sim_vs_torcs_laps.png")
+    return names
+
+
+def main() -> None:
+    """Run everything, write the JSON and the plots."""
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="shorter holds (about a minute)")
+    args = ap.parse_args()
+    t0 = time.time()
+    metrics, traces = straight_line(args.quick)
+    metrics += rpm_in_gears(args.quick)
+    laps, lap_traces = scripted_laps(args.quick)
+    metrics += laps
+    traces.update(lap_traces)
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    pngs = plots(traces, RESULTS.parent)
+    # the JAX car's speedY in scripted laps is reported above; its lap speed traces too
+    res = {
+        "benchmark": "sim_vs_torcs", "quick": args.quick,
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
+        "car": "car1-trb1 (Debian torcs-data 1.3.7) vs sim_track.car.default_car()",
+        "wall_s": round(time.time() - t0, 1),
+        "metrics": metrics,
+        "pending": [
+            {"name": "steady cornering at rising speed on a constant-radius stretch: speed at "
+                     "which the car slides or leaves the road", "status": "pending",
+             "note": "TODO: not measured yet"},
+            {"name": "policy trained on the JAX car, greedy distance in TORCS / on the JAX car",
+             "status": "pending", "note": "TODO: needs the learning benchmark's trained "
+                                          "policies (another engineer's work)"},
+            {"name": "rank check: Spearman correlation of >= 6 hyperparameter sets' fitness "
+                     "between backends", "status": "pending", "note": "TODO: as above"},
+        ],
+        "plots": pngs,
+    }
+    RESULTS.write_text(json.dumps(res, indent=1))
+    for m in metrics:
+        rel = "-" if m["rel_error"] is None else f"{100 * m['rel_error']:.1f} %"
+        print(f"{'ok ' if m['ok'] else 'NO ' if m['ok'] is False else '   '} {m['name']}: "
+              f"TORCS {m['torcs']} JAX {m['jaxsim']} ({rel})")
+    print(f"wrote {RESULTS} ({res['wall_s']} s)")
+
+
+if __name__ == "__main__":
+    main()
