@@ -40,8 +40,8 @@ left in a gear shift; engine speed omega; the four wheel speeds. One step of ``d
 
 Constants (``default_car``) are Debian's car1-trb1 (``cars/car1-trb1/car1-trb1.xml``, which
 overrides ``categories/trb1.xml``), each cited there; ``torque_gain``, ``engine_brake``,
-``mu``, ``downforce``, ``drag``, ``rolling``, ``slip_gain`` and ``drive_slip`` are fitted to
-real TORCS traces (``benchmarks/sim_vs_torcs.py``), as their comments say.
+``mu``, ``downforce``, ``drag``, ``rolling`` and ``drive_slip`` are fitted to real TORCS
+traces (``benchmarks/sim_vs_torcs.py``), ``slip_gain`` is set by hand, as their comments say.
 """
 
 from __future__ import annotations
@@ -165,7 +165,8 @@ def _brake_force_n() -> float:
 # - ENGINE_BRAKE 1.02: coasting in gear from 200 km/h (2.3 m/s^2 against 1.9 in neutral);
 # - DRIVE_SLIP 0.065: TORCS's engine runs 4.6 % (2nd), 3.4 % (3rd), 2.2 % (4th) above the
 #   rear wheels' rolling speed under full throttle, ~ proportional to F_d / (mu N_r);
-# - SLIP_GAIN: TORCS's speedY against yaw rate and speed on a scripted lap.
+# - SLIP_GAIN 0.0004 s^2/m: set by hand, not fitted yet; on the scripted laps it gives a
+#   |speedY| 95th percentile of 3.2 / 1.7 km/h (Aalborg / Alpine-1) against TORCS's 2.7 / 1.3.
 MU, ROLLING = 2.05, 0.0043
 DOWNFORCE, DRAG = 2.33, 0.38
 TORQUE_GAIN, ENGINE_BRAKE = 1.0, 1.02
