@@ -1,0 +1,510 @@
+"""Does DDPG learn to drive? Greedy laps after a ladder of training budgets, on the JAX car.
+
+    python -m benchmarks.learning [--quick] [--variants a,b] [--budgets 50000,100000,...]
+
+For each exploration/episode-rule variant and each hyperparameter set (the reference set of
+Lillicrap and the paper's reported optimum), several seeds train as one population on
+Aalborg (the JAX car, start line, `--nets` networks, Table 3 by default). After each budget
+of the ladder every whale's actor drives greedily from the start line, up to 10,000 steps,
+on Aalborg and on Alpine-1 (the JAX car is deterministic from the start line: one episode
+says it all). "Lap completed" means a whole lap of Aalborg (2,587.5 m) before the episode
+ended. `--sb3` adds Stable-Baselines3's DDPG on the same gymnasium env (`SimTrack-Aalborg-v0`,
+its default hyperparameters but the reference learning rates/gamma/tau/batch, Table 3 nets)
+at one budget, 2 seeds, as the peer (needs `pip install -e ".[bench]"`).
+
+Writes benchmarks/results/learning.json (`runs`: one entry per variant, hparams, seed and
+budget) and benchmarks/results/learning.png (distance per training episode vs env steps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+RESULTS = Path(__file__).parent / "results"
+LAP_M = {"aalborg": 2587.54, "alpine-1": 6355.65}
+HPARAMS = {
+    "reference": dict(actor_lr=1e-4, critic_lr=1e-3, gamma=0.99, tau=1e-3, batch_size=64),
+    "paper_optimum": dict(actor_lr=7e-4, critic_lr=4.6e-3, gamma=0.96, tau=6.7e-3,
+                          batch_size=50),
+}
+TORCS_NOISE = dict(ou_theta=(0.6, 1.0, 1.0), ou_mu=(0.0, 0.5, -0.1), ou_sigma=(0.3, 0.1, 0.05))
+# name -> (DDPGConfig fields, env default_params fields, training episode cap)
+VARIANTS: dict[str, tuple[dict, dict, int]] = {
+    # the pipeline's behaviour before issue 16: a persistent OU state with the TORCS means
+    "ou_torcs": (dict(noise="ou", **TORCS_NOISE), {}, 2_000),
+    # Lillicrap's OU (theta 0.15, sigma 0.2, mean 0), annealed
+    "ou_lillicrap_annealed": (dict(noise="ou", ou_theta=(0.15,) * 3, ou_mu=(0.0,) * 3,
+                                   ou_sigma=(0.2,) * 3, explore_steps=True), {}, 10_000),
+    # the reference code's annealed noise, the paper's episode rules
+    "annealed": (dict(noise="annealed", **TORCS_NOISE), {}, 10_000),
+    # ... and the reference code's rules (off the road does not end an episode)
+    "annealed_ref_rules": (dict(noise="annealed", **TORCS_NOISE), {"rules": "reference"},
+                           10_000),
+    # ... and the reference code's commented-out stochastic brake
+    "annealed_ref_rules_brake": (dict(noise="annealed", stochastic_brake=0.1, **TORCS_NOISE),
+                                 {"rules": "reference"}, 10_000),
+    # the best found here: all of the above, fan-in output init, random starts (JAX car)
+    "best": (dict(noise="annealed", stochastic_brake=0.1, final_init="fan_in", **TORCS_NOISE),
+             {"rules": "reference", "random_start": True}, 10_000),
+}
+DEFAULT_VARIANTS = ("ou_torcs", "annealed", "best")
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """The command line."""
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.learning", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true",
+                    help="64-unit nets, the reference set, 2 seeds, budgets 10k/20k, the "
+                    "best variant only (a minute or two; the plumbing, not the acceptance)")
+    ap.add_argument("--variants", default=None,
+                    help=f"comma list of {', '.join(VARIANTS)}; none: only --sb3")
+    ap.add_argument("--hparams", default="reference,paper_optimum",
+                    help=f"comma list of {', '.join(HPARAMS)}")
+    ap.add_argument("--budgets", default=None, help="comma list of env steps per whale "
+                    "(default 50000,100000,200000,300000)")
+    ap.add_argument("--seeds", type=int, default=None, help="seeds per set (default 3)")
+    ap.add_argument("--nets", default="table3", help="table3 (300/300, 600/600) or a width "
+                    "used for every hidden layer, e.g. 64")
+    ap.add_argument("--explore-steps", type=int, default=None,
+                    help="annealing length (default: half the largest budget)")
+    ap.add_argument("--final-init", default=None, help="output-layer init: a float or fan_in "
+                    "(default: Table 3's 3e-3)")
+    ap.add_argument("--warmup-actions", default=None, choices=("policy", "uniform"))
+    ap.add_argument("--no-progress-steps", type=int, default=None,
+                    help="override the rules' no-progress rule (0 = off)")
+    ap.add_argument("--stochastic-brake", type=float, default=None,
+                    help="override the variant's stochastic-brake probability")
+    for name_ in ("theta", "mu", "sigma"):
+        ap.add_argument(f"--ou-{name_}", default=None,
+                        help=f"override the noise's {name_} (steer,accel,brake)")
+    ap.add_argument("--backend", default="jaxsim", choices=("jaxsim", "torcs"),
+                    help="train on the JAX car (default) or on real TORCS (lockstep; the "
+                    "greedy runs are then on both, see --torcs-validate)")
+    ap.add_argument("--random-start", action="store_true",
+                    help="training episodes start anywhere on Aalborg (greedy evaluation "
+                    "still from the start line)")
+    ap.add_argument("--torcs-validate", action="store_true",
+                    help="also drive the final actors greedily in real TORCS (Aalborg and "
+                    "Alpine-1; needs python -m torcs_bridge.install)")
+    ap.add_argument("--sb3", action="store_true", help="add the SB3 DDPG peer")
+    ap.add_argument("--sb3-steps", type=int, default=100_000)
+    ap.add_argument("--out", default=str(RESULTS / "learning.json"))
+    ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                    help="only combine these result files into --out (with its .md, .png)")
+    ap.add_argument("--tag", default="", help="a label stored with every run")
+    return ap.parse_args(argv)
+
+
+def nets(arg: str) -> tuple[tuple[int, ...], tuple[int, int]]:
+    """(actor widths, critic widths) from --nets."""
+    if arg == "table3":
+        return (300, 300), (600, 600)
+    w = int(arg)
+    return (w, w), (w, w)
+
+
+def greedy(actors: Any, cfg: Any, track: str, env_kw: dict, max_steps: int = 10_000
+           ) -> dict[str, Any]:
+    """One greedy episode per actor from the start line of `track` on the JAX car.
+
+    The JAX car is deterministic from the start line, so one episode is the policy's
+    result. Returns per actor: distance (m), total reward, steps, lap (a whole lap before
+    the episode ended), off-road share of the steps (|trackPos| > 1), mean speed (km/h).
+    """
+    import jax
+    import numpy as np
+
+    from sim_track.env import SimTrackEnv
+
+    env = SimTrackEnv()
+    params = env.default_params(track=track, max_steps=max_steps, **env_kw)
+    out = _rollout(env, cfg)(actors, params, max_steps)
+    out = {k: np.asarray(v) for k, v in jax.device_get(out).items()}
+    steps = np.maximum(out["steps"], 1)
+    return {"distance_m": out["distance"].astype(float), "reward": out["reward"].astype(float),
+            "steps": out["steps"].astype(int), "lap": out["distance"] >= LAP_M[track],
+            "offroad_share": out["offroad"] / steps, "mean_kmh": out["speed"] / steps}
+
+
+_ROLLOUTS: dict = {}
+
+
+def _rollout(env: Any, cfg: Any) -> Any:
+    """A jitted greedy rollout of N actors for at most max_steps steps (no auto-reset)."""
+    import functools
+
+    import jax
+    import jax.numpy as jnp
+
+    from ddpg_jax.networks import actor_apply
+
+    if (env, cfg) in _ROLLOUTS:
+        return _ROLLOUTS[(env, cfg)]
+
+    @functools.partial(jax.jit, static_argnums=2)
+    def run(actors: Any, params: Any, max_steps: int) -> dict:
+        n = jax.tree_util.tree_leaves(actors)[0].shape[0]
+        obs, st = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(0),
+                                                                          n), params)
+
+        def body(c: dict, _: Any) -> tuple[dict, None]:
+            a = jax.vmap(actor_apply, in_axes=(0, 0, None))(actors, c["obs"], cfg)
+            obs, st, r, term, trunc, info = jax.vmap(env.step, in_axes=(None, 0, 0, None))(
+                jax.random.key(1), c["st"], a, params)
+            live = c["live"].astype(jnp.float32)
+            nxt = dict(obs=obs, st=st, live=c["live"] & ~(term | trunc),
+                       distance=c["distance"] + live * info["distance"],
+                       reward=c["reward"] + live * r, steps=c["steps"] + c["live"],
+                       offroad=c["offroad"] + live * info["off_track"],
+                       speed=c["speed"] + live * c["obs"][:, 21] * 300.0)
+            return nxt, None
+
+        z = jnp.zeros(n)
+        c0 = dict(obs=obs, st=st, live=jnp.ones(n, bool), distance=z, reward=z,
+                  steps=jnp.zeros(n, jnp.int32), offroad=z, speed=z)
+        c = jax.lax.scan(body, c0, None, length=max_steps)[0]
+        return {k: c[k] for k in ("distance", "reward", "steps", "offroad", "speed")}
+
+    _ROLLOUTS[(env, cfg)] = run
+    return run
+
+
+def torcs_greedy(actors: Any, cfg: Any, track: str, env_kw: dict,
+                 max_steps: int = 10_000) -> dict[str, Any]:
+    """One greedy episode per actor in real TORCS (lockstep, deterministic) on `track`."""
+    import jax
+    import numpy as np
+
+    import torcs_bridge
+    from ddpg_jax.evaluate import evaluate
+
+    n = int(jax.tree_util.tree_leaves(actors)[0].shape[0])
+    benv, params = torcs_bridge.make_batch_env(track=track, max_steps=max_steps, n=n,
+                                               purpose="validate", **env_kw)
+    out = evaluate(jax.random.key(0), benv, params, actors, cfg, n_episodes=1)
+    d = np.asarray(out["episode_distance"][:, 0], float)
+    return {"distance_m": d, "reward": np.asarray(out["episode_reward"][:, 0], float),
+            "lap": d >= LAP_M[track]}
+
+
+def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds: int,
+                  hp_names: list[str]) -> tuple[list[dict], dict]:
+    """Train one variant's population, evaluating greedily after each budget."""
+    import jax
+    import numpy as np
+
+    import ddpg_jax
+    from ddpg_jax import HParams
+    from ddpg_jax.env_api import vmap_env
+    from sim_track.env import SimTrackEnv
+
+    ddpg_kw, env_kw, cap = VARIANTS[name]
+    ddpg_kw, env_kw = dict(ddpg_kw), dict(env_kw)
+    random_start = bool(env_kw.pop("random_start", False) or args.random_start)
+    if args.backend == "torcs":
+        random_start = False  # TORCS starts on the grid
+    if ddpg_kw.get("noise") != "ou" or ddpg_kw.get("explore_steps") or args.explore_steps:
+        ddpg_kw["explore_steps"] = args.explore_steps or max(budgets) // 2
+    if args.final_init is not None:
+        fi = args.final_init
+        ddpg_kw["final_init"] = fi if fi == "fan_in" else float(fi)
+    if args.warmup_actions:
+        ddpg_kw["warmup_actions"] = args.warmup_actions
+    if args.no_progress_steps is not None:
+        env_kw = {**env_kw, "no_progress_steps": args.no_progress_steps}
+    if args.stochastic_brake is not None:
+        ddpg_kw["stochastic_brake"] = args.stochastic_brake
+    for name_ in ("theta", "mu", "sigma"):
+        v = getattr(args, f"ou_{name_}")
+        if v:
+            ddpg_kw[f"ou_{name_}"] = tuple(float(x) for x in v.split(","))
+    actor_w, critic_w = nets(args.nets)
+    whales = [(h, s) for h in hp_names for s in range(seeds)]
+    n = len(whales)
+    cfg = ddpg_jax.DDPGConfig(
+        actor_hidden=actor_w, critic_hidden=critic_w, buffer_capacity=100_000,
+        max_batch_size=max(HPARAMS[h]["batch_size"] for h in hp_names), warmup_steps=1_000,
+        n_episodes=None, total_steps=max(budgets), max_episode_steps=cap,
+        max_recorded_episodes=5_000, chunk_steps=5_000,
+        lane_group=1 if args.backend == "jaxsim" else None, **ddpg_kw)
+    if args.backend == "torcs":
+        import torcs_bridge
+
+        benv, params = torcs_bridge.make_batch_env(track="aalborg", max_steps=cap, n=n,
+                                                   purpose="train", **env_kw)
+    else:
+        env = SimTrackEnv()
+        benv = vmap_env(env)
+        params = env.default_params(track="aalborg", max_steps=cap,
+                                    random_start=random_start, **env_kw)
+    tr = ddpg_jax.make_train(cfg, benv, params)
+    hp = HParams.create(*([HPARAMS[h][k] for h, _ in whales] for k in
+                          ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")))
+    keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(2026), s))(
+        np.array([s for _, s in whales]))
+    st = tr.init(jax.random.key_data(keys), hp)
+    runs, t0 = [], time.perf_counter()
+    for b in sorted(budgets):
+        while int(np.min(tr.progress(st)["steps"])) < b:
+            st = tr.run_chunk(st)
+        wall = time.perf_counter() - t0
+        res = tr.results(st)
+        ev_a = greedy(st.learner.actor, cfg, "aalborg", env_kw)
+        ev_b = greedy(st.learner.actor, cfg, "alpine-1", env_kw)
+        strict = {} if not env_kw else (greedy(st.learner.actor, cfg, "aalborg", {}),
+                                        greedy(st.learner.actor, cfg, "alpine-1", {}))
+        for i, (h, s) in enumerate(whales):
+            dist = res["episode_distance"][i][res["episode_mask"][i]]
+            runs.append({
+                "impl": "ddpg_jax", "variant": name, "hparams": h, "seed": s,
+                "steps": int(b), "wall_s": round(wall, 1),
+                "aalborg_greedy_distance_m": round(float(ev_a["distance_m"][i]), 1),
+                "aalborg_lap_completed": bool(ev_a["lap"][i]),
+                "aalborg_greedy_steps": int(ev_a["steps"][i]),
+                "aalborg_offroad_share": round(float(ev_a["offroad_share"][i]), 4),
+                "aalborg_mean_kmh": round(float(ev_a["mean_kmh"][i]), 1),
+                "alpine_greedy_distance_m": round(float(ev_b["distance_m"][i]), 1),
+                "alpine_greedy_reward": round(float(ev_b["reward"][i]), 1),
+                "alpine_offroad_share": round(float(ev_b["offroad_share"][i]), 4),
+                **({} if not strict else {
+                    "paper_rules_aalborg_distance_m": round(float(
+                        strict[0]["distance_m"][i]), 1),
+                    "paper_rules_aalborg_lap_completed": bool(strict[0]["lap"][i]),
+                    "paper_rules_alpine_distance_m": round(float(
+                        strict[1]["distance_m"][i]), 1)}),
+                "max_training_distance_m": round(float(dist.max()) if dist.size else 0.0, 1),
+                "training_episodes": int(res["episodes"][i]),
+                "nets": args.nets, "tag": args.tag, "backend": args.backend,
+                "config": {k: v for k, v in ddpg_kw.items()} | env_kw | {
+                    "episode_cap": cap, "random_start": random_start},
+            })
+            r = runs[-1]
+            print(f"{name:22s} {h:14s} seed {s} {b:>7,} steps {wall:7.0f}s  Aalborg "
+                  f"{r['aalborg_greedy_distance_m']:7.0f} m lap={r['aalborg_lap_completed']!s:5}"
+                  f" Alpine-1 {r['alpine_greedy_distance_m']:7.0f} m  train max "
+                  f"{r['max_training_distance_m']:6.0f} m  ({r['training_episodes']} ep)",
+                  flush=True)
+    if args.torcs_validate:
+        for track, key in (("aalborg", "torcs_aalborg"), ("alpine-1", "torcs_alpine")):
+            ev = torcs_greedy(st.learner.actor, cfg, track, env_kw)
+            for i, r in enumerate(runs[-n:]):
+                r[f"{key}_greedy_distance_m"] = round(float(ev["distance_m"][i]), 1)
+                r[f"{key}_greedy_reward"] = round(float(ev["reward"][i]), 1)
+                if track == "aalborg":
+                    r["torcs_aalborg_lap_completed"] = bool(ev["lap"][i])
+        for r in runs[-n:]:
+            print(f"  TORCS greedy {r['hparams']:14s} seed {r['seed']}: Aalborg "
+                  f"{r['torcs_aalborg_greedy_distance_m']:7.0f} m, Alpine-1 "
+                  f"{r['torcs_alpine_greedy_distance_m']:7.0f} m", flush=True)
+    res = tr.results(st)
+    curves = {}
+    for i, (h, s) in enumerate(whales):
+        m = res["episode_mask"][i]
+        curves[f"{name}/{h}/{s}"] = {
+            "steps": np.cumsum(res["episode_steps"][i][m]).tolist(),
+            "distance_m": np.round(res["episode_distance"][i][m], 1).tolist()}
+    return runs, curves
+
+
+def sb3_peer(steps: int, seeds: int, args: argparse.Namespace) -> list[dict]:
+    """SB3's DDPG on SimTrack-Aalborg-v0 (reference hyperparameters, Table 3 nets)."""
+    import numpy as np
+
+    try:
+        from stable_baselines3 import DDPG
+        from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
+    except ImportError as err:
+        raise SystemExit(f"--sb3 needs stable-baselines3: pip install -e '.[bench]' ({err})"
+                         ) from err
+    import gymnasium
+
+    import sim_track.gym  # noqa: F401  (registers the envs)
+
+    actor_w, critic_w = nets(args.nets)
+    runs = []
+    for s in range(seeds):
+        env = gymnasium.make("SimTrack-Aalborg-v0", max_steps=10_000)
+        noise = OrnsteinUhlenbeckActionNoise(np.zeros(3), 0.2 * np.ones(3))
+        model = DDPG("MlpPolicy", env, learning_rate=1e-4, gamma=0.99, tau=1e-3,
+                     batch_size=64, buffer_size=100_000, learning_starts=1_000,
+                     action_noise=noise, seed=s, verbose=0, device="cpu",
+                     policy_kwargs=dict(net_arch=dict(pi=list(actor_w), qf=list(critic_w))))
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=steps)
+        wall = time.perf_counter() - t0
+        out = {}
+        for track, env_id in (("aalborg", "SimTrack-Aalborg-v0"),
+                              ("alpine-1", "SimTrack-Alpine1-v0")):
+            e = gymnasium.make(env_id, max_steps=10_000)
+            obs, _ = e.reset(seed=0)
+            dist, rew, done = 0.0, 0.0, False
+            while not done:
+                a, _ = model.predict(obs, deterministic=True)
+                obs, r, term, trunc, info = e.step(a)
+                dist += float(info["distance"])
+                rew += float(r)
+                done = term or trunc
+            out[track] = (dist, rew)
+        runs.append({"impl": "sb3_ddpg", "variant": "sb3_default_ou", "hparams": "reference",
+                     "seed": s, "steps": steps, "wall_s": round(wall, 1),
+                     "aalborg_greedy_distance_m": round(out["aalborg"][0], 1),
+                     "aalborg_lap_completed": out["aalborg"][0] >= LAP_M["aalborg"],
+                     "alpine_greedy_distance_m": round(out["alpine-1"][0], 1),
+                     "alpine_greedy_reward": round(out["alpine-1"][1], 1),
+                     "max_training_distance_m": None, "nets": args.nets, "tag": args.tag})
+        print(f"sb3 seed {s}: Aalborg {out['aalborg'][0]:.0f} m, Alpine-1 "
+              f"{out['alpine-1'][0]:.0f} m ({wall:.0f}s)", flush=True)
+    return runs
+
+
+def plot(curves: dict, path: Path) -> None:
+    """Distance per training episode vs env steps, one line per whale."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(10, 5.5))
+    for name, c in curves.items():
+        x, y = np.asarray(c["steps"], float), np.asarray(c["distance_m"], float)
+        if not x.size:
+            continue
+        pts = ax.scatter(x, y, s=3, alpha=0.35)
+        k = min(10, len(y))
+        ax.plot(x[k - 1:], np.convolve(y, np.ones(k) / k, "valid"), lw=1.0,
+                color=pts.get_facecolor()[0], label=f"{name} (mean of {k})")
+    ax.axhline(LAP_M["aalborg"], color="k", ls="--", lw=0.8, label="one lap of Aalborg")
+    ax.set_xlabel("env steps of the whale")
+    ax.set_ylabel("distance in the training episode (m)")
+    ax.set_title("DDPG on Aalborg: distance per training episode (dots) and its running mean")
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def summary_markdown(runs: list[dict]) -> str:
+    """One row per (impl, backend, nets, variant, hparams, steps): each seed's greedy metres."""
+    def cell(rs: list[dict], key: str, lap_key: str | None = None) -> str:
+        vals = [r.get(key) for r in rs]
+        if all(v is None for v in vals):
+            return "-"
+        out = []
+        for r, v in zip(rs, vals, strict=True):
+            lap = " (lap)" if lap_key and r.get(lap_key) else ""
+            out.append("-" if v is None else f"{v:,.0f}{lap}")
+        return " / ".join(out)
+
+    groups: dict[tuple, list[dict]] = {}
+    for r in runs:
+        k = (r["impl"], r.get("backend", "jaxsim"), r.get("nets", ""), r["variant"],
+             r["hparams"], r["steps"])
+        groups.setdefault(k, []).append(r)
+    lines = ["| impl | trained on | nets | variant | hparams | steps | Aalborg greedy m "
+             "(JAX car) | Alpine-1 greedy m (JAX car) | Aalborg m (TORCS) | Alpine-1 m (TORCS) "
+             "| max training episode m |", "|---" * 11 + "|"]
+    for k, rs in sorted(groups.items(), key=lambda kv: tuple(str(x) for x in kv[0][:5])
+                        + (kv[0][5],)):
+        rs = sorted(rs, key=lambda r: r["seed"])
+        lines.append("| " + " | ".join([
+            k[0], k[1], str(k[2]), k[3], k[4], f"{k[5]:,}",
+            cell(rs, "aalborg_greedy_distance_m", "aalborg_lap_completed"),
+            cell(rs, "alpine_greedy_distance_m"),
+            cell(rs, "torcs_aalborg_greedy_distance_m", "torcs_aalborg_lap_completed"),
+            cell(rs, "torcs_alpine_greedy_distance_m"),
+            cell(rs, "max_training_distance_m")]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def merge(paths: list[str], out_path: Path) -> int:
+    """Combine the JSON files of several runs into one (runs, curves, machines)."""
+    runs, curves, parts = [], {}, []
+    for p in paths:
+        d = json.loads(Path(p).read_text())
+        runs += d["runs"]
+        curves.update({f"{d['runs'][0].get('tag', '')}:{k}" if d["runs"] else k: v
+                       for k, v in d.get("curves", {}).items()})
+        parts.append({"file": Path(p).name, "command": d.get("command"),
+                      "machine": d.get("machine")})
+    out = {"benchmark": "learning", "runs": runs, "curves": curves, "parts": parts}
+    write_outputs(out, out_path)
+    return 0
+
+
+def write_outputs(out: dict, out_path: Path) -> None:
+    """The JSON, the summary table (.md) and the learning-curve plot (.png)."""
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(json.dumps(out, indent=1) + "\n")
+    table = summary_markdown(out["runs"])
+    out_path.with_suffix(".md").write_text(
+        "# benchmarks.learning: greedy distances per seed (lap: a whole lap of Aalborg)\n\n"
+        + table)
+    print(table)
+    plot(out["curves"], out_path.with_suffix(".png"))
+    print(f"wrote {out_path}, {out_path.with_suffix('.md')} and {out_path.with_suffix('.png')}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark, print each run, write the JSON and the plot."""
+    args = parse_args(argv)
+    if args.merge:
+        return merge(args.merge, Path(args.out))
+    from woa_jax.run import deterministic_cpu
+
+    deterministic_cpu()
+    from woa_jax.experiment import machine_info
+
+    if args.quick:
+        args.nets = "64" if args.nets == "table3" else args.nets
+    if args.backend == "torcs":
+        args.torcs_validate = True
+        if args.random_start:
+            raise SystemExit("--random-start: only with --backend jaxsim (TORCS starts on "
+                             "the grid; variants with random starts train from the grid)")
+    if args.quick and args.hparams == "reference,paper_optimum":
+        args.hparams = "reference"
+    budgets = [int(b) for b in (args.budgets or ("10000,20000" if args.quick else
+                                                 "50000,100000,200000,300000")).split(",")]
+    seeds = args.seeds or (2 if args.quick else 3)
+    variants = (args.variants or ("best" if args.quick else ",".join(DEFAULT_VARIANTS))
+                ).split(",")
+    variants = [] if variants == ["none"] else variants
+    hp_names = args.hparams.split(",")
+    for v in variants:
+        if v not in VARIANTS:
+            raise SystemExit(f"--variants: unknown {v!r}; allowed: {', '.join(VARIANTS)}")
+    for h in hp_names:
+        if h not in HPARAMS:
+            raise SystemExit(f"--hparams: unknown {h!r}; allowed: {', '.join(HPARAMS)}")
+    out_path = Path(args.out)
+    t0 = time.perf_counter()
+    load0 = os.getloadavg()
+    runs, curves = [], {}
+    for v in variants:
+        r, c = train_variant(v, args, budgets, seeds, hp_names)
+        runs += r
+        curves.update(c)
+    if args.sb3:
+        runs += sb3_peer(args.sb3_steps, 2, args)
+    out = {"benchmark": "learning", "quick": args.quick, "command": " ".join(
+        ["python -m benchmarks.learning"] + (argv if argv is not None else
+                                             __import__("sys").argv[1:])),
+           "runs": runs, "curves": curves,
+           "machine": {**machine_info(),
+                       "date": datetime.datetime.now().isoformat(timespec="seconds"),
+                       "load_avg_start": load0, "load_avg_end": os.getloadavg(),
+                       "wall_s": round(time.perf_counter() - t0, 1)}}
+    write_outputs(out, out_path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
