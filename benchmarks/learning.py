@@ -49,11 +49,12 @@ VARIANTS: dict[str, tuple[dict, dict, int]] = {
     # ... and the reference code's commented-out stochastic brake
     "annealed_ref_rules_brake": (dict(noise="annealed", stochastic_brake=0.1, **TORCS_NOISE),
                                  {"rules": "reference"}, 10_000),
-    # the best found here: all of the above, fan-in output init, random starts (JAX car)
-    "best": (dict(noise="annealed", stochastic_brake=0.1, final_init="fan_in", **TORCS_NOISE),
-             {"rules": "reference", "random_start": True}, 10_000),
+    # all of the above, fan-in output init, random starts (JAX car)
+    "ref_rules_brake_rs": (dict(noise="annealed", stochastic_brake=0.1, final_init="fan_in",
+                                **TORCS_NOISE), {"rules": "reference", "random_start": True},
+                           10_000),
 }
-DEFAULT_VARIANTS = ("ou_torcs", "annealed", "best")
+DEFAULT_VARIANTS = ("ou_torcs", "annealed", "ref_rules_brake_rs")
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -62,7 +63,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true",
                     help="64-unit nets, the reference set, 2 seeds, budgets 10k/20k, the "
-                    "best variant only (a minute or two; the plumbing, not the acceptance)")
+                    "annealed variant only (a minute or two; the plumbing, not the acceptance)")
     ap.add_argument("--variants", default=None,
                     help=f"comma list of {', '.join(VARIANTS)}; none: only --sb3")
     ap.add_argument("--hparams", default="reference,paper_optimum",
@@ -474,7 +475,7 @@ def main(argv: list[str] | None = None) -> int:
     budgets = [int(b) for b in (args.budgets or ("10000,20000" if args.quick else
                                                  "50000,100000,200000,300000")).split(",")]
     seeds = args.seeds or (2 if args.quick else 3)
-    variants = (args.variants or ("best" if args.quick else ",".join(DEFAULT_VARIANTS))
+    variants = (args.variants or ("annealed" if args.quick else ",".join(DEFAULT_VARIANTS))
                 ).split(",")
     variants = [] if variants == ["none"] else variants
     hp_names = args.hparams.split(",")

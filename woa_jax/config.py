@@ -181,31 +181,26 @@ PRESETS: dict[str, dict[str, Any]] = {
         explore_steps=200,
         checkpoint_every_s=0.0,
     ),
-    # The best recipe of benchmarks/learning.py on a 2-core CPU (docs/notes/issue-16.md):
-    # 50,000 steps per whale, episodes long enough to lap (a lap of Aalborg takes a good
-    # driver ~7,000 steps), the reference code's annealed noise reaching the greedy policy at
-    # 40,000 steps with its stochastic brake, its episode rules (off the road does not end an
-    # episode), fan-in output init, random starts on the JAX car (TORCS: the grid).
+    # From benchmarks/learning.py on a 2-core CPU (docs/notes/issue-16.md): with 64-unit nets,
+    # the reference code's annealed noise reaching the greedy policy at 80,000 steps and
+    # episodes long enough to lap (a good driver laps Aalborg in ~7,000 steps), the paper's
+    # reported optimum lapped Aalborg greedily in 2 of 3 seeds after 100,000 steps.
     "quick": dict(
         n_whales=4,
         n_iterations=3,
         episodes=1000,  # unused: total_steps > 0 (a fixed step budget bounds the wall time)
         max_steps=10_000,
-        total_steps=50_000,
+        total_steps=100_000,
         val_episodes=10,
         val_max_steps=10_000,
         n_seeds=3,
         actor_hidden=(64, 64),
         critic_hidden=(64, 64),
-        buffer_size=50_000,
+        buffer_size=100_000,
         warmup_steps=1_000,
         chunk_steps=2_000,
         checkpoint_every_s=60.0,
-        explore_steps=40_000,
-        stochastic_brake=0.1,
-        final_init="fan_in",
-        episode_rules="reference",
-        random_start=True,
+        explore_steps=80_000,
     ),
     # Section 5.2 exactly (one WOA run: 8 whales x 10 iterations x 2000 episodes).
     "paper": dict(
@@ -310,9 +305,6 @@ def resolve(preset: str | None = None, *layers: dict[str, Any]) -> ExperimentCon
         raise ConfigError(f"option 'preset': unknown preset {name!r}; allowed: "
                           f"{', '.join(PRESET_NAMES)}")
     values: dict[str, Any] = dict(PRESETS[name])
-    if values.get("random_start") and merged.get("backend", "jaxsim") != "jaxsim" \
-            and "random_start" not in merged:
-        values["random_start"] = False  # a preset's random starts are the JAX car's only
     for k, v in merged.items():
         if k not in FIELD_NAMES:
             raise ConfigError(f"unknown option {k!r}; allowed: {', '.join(FIELD_NAMES)}")
