@@ -1,4 +1,5 @@
-"""A small preset's DDPG population learns to drive the JAX car (sim_track) on Aalborg."""
+"""A small population learns to drive the JAX car (sim_track) on Aalborg with the annealed
+exploration of the DDPG-on-TORCS reference code (issue 16)."""
 
 import jax
 import numpy as np
@@ -14,33 +15,36 @@ SEED = 0
 
 
 @pytest.mark.slow
-def test_small_preset_learns_to_drive_on_the_jax_car():
-    """Seed 0; Aalborg with random starts, 1000-step episodes; 4 whales (actor 64-64, critic
-    128-128, OU noise of the TORCS DDPG code), 60k steps each (about 3 minutes on a quiet
-    2-core machine, 8 under load). Untrained, the car does not move (0 m, no-progress
-    termination); after training the best greedy whale drives well over 100 m per episode
-    and at least two whales clearly exceed 50 m."""
+def test_small_population_learns_to_drive_greedily_on_the_jax_car():
+    """Seed 0; Aalborg from the start line, 2,000-step episodes, the paper's rules; 3 whales
+    (64-64 nets) with the paper's optimum and two nearby sets, annealed noise reaching the
+    greedy policy at 40k of 50k steps (a few minutes on a quiet 2-core machine). Untrained,
+    the greedy car does not move (accel and brake near 0.5: braking wins); after training the
+    behaviour policy is the greedy one (eps 0) and the best greedy whale drives the whole
+    first straight, past 150 m, up to the first corner or beyond."""
     env1 = sim_env.SimTrackEnv()
     env = ddpg_jax.vmap_env(env1)
-    params = env1.default_params(track="aalborg", max_steps=1000, random_start=True)
-    cfg = DDPGConfig(actor_hidden=(64, 64), critic_hidden=(128, 128), buffer_capacity=50_000,
+    params = env1.default_params(track="aalborg", max_steps=2000)
+    cfg = DDPGConfig(actor_hidden=(64, 64), critic_hidden=(64, 64), buffer_capacity=50_000,
                      max_batch_size=64, warmup_steps=1000, n_episodes=None,
-                     total_steps=60_000, max_recorded_episodes=2000, chunk_steps=10_000,
-                     max_episode_steps=1000, **OU_TORCS)
+                     total_steps=50_000, max_recorded_episodes=2000, chunk_steps=10_000,
+                     max_episode_steps=2000, noise="annealed", explore_steps=40_000,
+                     **OU_TORCS)
     tr = ddpg_jax.make_train(cfg, env, params)
-    hp = HParams.create([3e-4, 1e-4, 1e-3, 1e-4], [3e-3, 1e-3, 1e-3, 3e-3],
-                        [0.95, 0.99, 0.9, 0.97], [5e-3, 1e-3, 1e-2, 5e-3], [64, 32, 64, 64])
+    hp = HParams.create([7e-4, 5e-4, 1e-3], [4.6e-3, 3e-3, 5e-3], [0.96, 0.97, 0.95],
+                        [6.7e-3, 5e-3, 1e-2], [50, 64, 50])
     k_train, k_eval = jax.random.split(jax.random.PRNGKey(SEED))
     st = tr.init(k_train, hp)
-    before = evaluate(k_eval, env, params, st.learner.actor, cfg, n_episodes=3)
+    before = evaluate(k_eval, env, params, st.learner.actor, cfg, n_episodes=1)
     while not tr.is_done(st):
         st = tr.run_chunk(st)
-    after = evaluate(k_eval, env, params, st.learner.actor, cfg, n_episodes=3)
-    d0 = before["episode_distance"].mean(1)
-    d1 = after["episode_distance"].mean(1)
-    assert (d0 < 5.0).all(), before["episode_distance"]
-    assert d1.max() > 100.0, after["episode_distance"]
-    assert (d1 > 50.0).sum() >= 2, after["episode_distance"]
+    assert (tr.explore_eps(st) == 0.0).all()
+    after = evaluate(k_eval, env, params, st.learner.actor, cfg, n_episodes=1,
+                     explore_eps=tr.explore_eps(st))
+    d0 = before["episode_distance"][:, 0]
+    d1 = after["episode_distance"][:, 0]
+    assert (d0 < 5.0).all(), d0
+    assert d1.max() > 150.0, d1
     res = tr.results(st)
     assert (res["status"] == "ok").all() and np.isfinite(res["fitness"]).all()
     best = int(np.argmax(d1))
