@@ -36,7 +36,9 @@ HPARAMS = {
 TORCS_NOISE = dict(ou_theta=(0.6, 1.0, 1.0), ou_mu=(0.0, 0.5, -0.1), ou_sigma=(0.3, 0.1, 0.05))
 # name -> (DDPGConfig fields, env default_params fields, training episode cap)
 VARIANTS: dict[str, tuple[dict, dict, int]] = {
-    # the pipeline's behaviour before issue 16: a persistent OU state with the TORCS means
+    # the pipeline's noise before issue 16: an OU state with the TORCS means added to the
+    # actor, 2,000-step episodes; persistent unless --explore-steps is given (which applies
+    # to every variant)
     "ou_torcs": (dict(noise="ou", **TORCS_NOISE), {}, 2_000),
     # Lillicrap's OU (theta 0.15, sigma 0.2, mean 0), annealed
     "ou_lillicrap_annealed": (dict(noise="ou", ou_theta=(0.15,) * 3, ou_mu=(0.0,) * 3,
@@ -407,16 +409,16 @@ def summary_markdown(runs: list[dict]) -> str:
     groups: dict[tuple, list[dict]] = {}
     for r in runs:
         k = (r["impl"], r.get("backend", "jaxsim"), r.get("nets", ""), r["variant"],
-             r["hparams"], r["steps"])
+             r["hparams"], (r.get("config") or {}).get("explore_steps", "-"), r["steps"])
         groups.setdefault(k, []).append(r)
-    lines = ["| impl | trained on | nets | variant | hparams | steps | Aalborg greedy m "
-             "(JAX car) | Alpine-1 greedy m (JAX car) | Aalborg m (TORCS) | Alpine-1 m (TORCS) "
-             "| max training episode m |", "|---" * 11 + "|"]
-    for k, rs in sorted(groups.items(), key=lambda kv: tuple(str(x) for x in kv[0][:5])
-                        + (kv[0][5],)):
+    lines = ["| impl | trained on | nets | variant | hparams | explore steps | steps | Aalborg "
+             "greedy m (JAX car) | Alpine-1 greedy m (JAX car) | Aalborg m (TORCS) | Alpine-1 m "
+             "(TORCS) | max training episode m |", "|---" * 12 + "|"]
+    for k, rs in sorted(groups.items(), key=lambda kv: tuple(str(x) for x in kv[0][:6])
+                        + (kv[0][6],)):
         rs = sorted(rs, key=lambda r: r["seed"])
         lines.append("| " + " | ".join([
-            k[0], k[1], str(k[2]), k[3], k[4], f"{k[5]:,}",
+            k[0], k[1], str(k[2]), k[3], k[4], str(k[5]), f"{k[6]:,}",
             cell(rs, "aalborg_greedy_distance_m", "aalborg_lap_completed"),
             cell(rs, "alpine_greedy_distance_m"),
             cell(rs, "torcs_aalborg_greedy_distance_m", "torcs_aalborg_lap_completed"),
