@@ -98,6 +98,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     "Alpine-1; needs python -m torcs_bridge.install)")
     ap.add_argument("--sb3", action="store_true", help="add the SB3 DDPG peer")
     ap.add_argument("--sb3-steps", type=int, default=100_000)
+    ap.add_argument("--sb3-seeds", default="0,1", help="the peer's seeds (comma list)")
     ap.add_argument("--out", default=str(RESULTS / "learning.json"))
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                     help="only combine these result files into --out (with its .md, .png)")
@@ -316,7 +317,7 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
     return runs, curves
 
 
-def sb3_peer(steps: int, seeds: int, args: argparse.Namespace) -> list[dict]:
+def sb3_peer(steps: int, seeds: list[int], args: argparse.Namespace) -> list[dict]:
     """SB3's DDPG on SimTrack-Aalborg-v0 (reference hyperparameters, Table 3 nets)."""
     import numpy as np
 
@@ -327,12 +328,15 @@ def sb3_peer(steps: int, seeds: int, args: argparse.Namespace) -> list[dict]:
         raise SystemExit(f"--sb3 needs stable-baselines3: pip install -e '.[bench]' ({err})"
                          ) from err
     import gymnasium
+    import torch
 
     import sim_track.gym  # noqa: F401  (registers the envs)
 
+    torch.set_num_threads(1)  # small nets: threads only contend (as the JAX side, one core)
+
     actor_w, critic_w = nets(args.nets)
     runs = []
-    for s in range(seeds):
+    for s in seeds:
         env = gymnasium.make("SimTrack-Aalborg-v0", max_steps=10_000)
         noise = OrnsteinUhlenbeckActionNoise(np.zeros(3), 0.2 * np.ones(3))
         model = DDPG("MlpPolicy", env, learning_rate=1e-4, gamma=0.99, tau=1e-3,
@@ -496,7 +500,7 @@ def main(argv: list[str] | None = None) -> int:
         runs += r
         curves.update(c)
     if args.sb3:
-        runs += sb3_peer(args.sb3_steps, 2, args)
+        runs += sb3_peer(args.sb3_steps, [int(x) for x in args.sb3_seeds.split(",")], args)
     out = {"benchmark": "learning", "quick": args.quick, "command": " ".join(
         ["python -m benchmarks.learning"] + (argv if argv is not None else
                                              __import__("sys").argv[1:])),
