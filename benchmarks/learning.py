@@ -27,7 +27,14 @@ from pathlib import Path
 from typing import Any
 
 RESULTS = Path(__file__).parent / "results"
-LAP_M = {"aalborg": 2587.54, "alpine-1": 6355.65}
+
+
+def lap_m(track: str) -> float:
+    """A lap of a shipped track (m), from sim_track's parsed centreline."""
+    from sim_track.tracks import load_track
+
+    return float(load_track(track).length)
+
 HPARAMS = {
     "reference": dict(actor_lr=1e-4, critic_lr=1e-3, gamma=0.99, tau=1e-3, batch_size=64),
     "paper_optimum": dict(actor_lr=7e-4, critic_lr=4.6e-3, gamma=0.96, tau=6.7e-3,
@@ -133,7 +140,7 @@ def greedy(actors: Any, cfg: Any, track: str, env_kw: dict, max_steps: int = 10_
     out = {k: np.asarray(v) for k, v in jax.device_get(out).items()}
     steps = np.maximum(out["steps"], 1)
     return {"distance_m": out["distance"].astype(float), "reward": out["reward"].astype(float),
-            "steps": out["steps"].astype(int), "lap": out["distance"] >= LAP_M[track],
+            "steps": out["steps"].astype(int), "lap": out["distance"] >= lap_m(track),
             "offroad_share": out["offroad"] / steps, "mean_kmh": out["speed"] / steps}
 
 
@@ -195,7 +202,7 @@ def torcs_greedy(actors: Any, cfg: Any, track: str, env_kw: dict,
     out = evaluate(jax.random.key(0), benv, params, actors, cfg, n_episodes=1)
     d = np.asarray(out["episode_distance"][:, 0], float)
     return {"distance_m": d, "reward": np.asarray(out["episode_reward"][:, 0], float),
-            "lap": d >= LAP_M[track]}
+            "lap": d >= lap_m(track)}
 
 
 def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds: int,
@@ -362,7 +369,7 @@ def sb3_peer(steps: int, seeds: list[int], args: argparse.Namespace) -> list[dic
         runs.append({"impl": "sb3_ddpg", "variant": "sb3_default_ou", "hparams": "reference",
                      "seed": s, "steps": steps, "wall_s": round(wall, 1),
                      "aalborg_greedy_distance_m": round(out["aalborg"][0], 1),
-                     "aalborg_lap_completed": out["aalborg"][0] >= LAP_M["aalborg"],
+                     "aalborg_lap_completed": out["aalborg"][0] >= lap_m("aalborg"),
                      "alpine_greedy_distance_m": round(out["alpine-1"][0], 1),
                      "alpine_greedy_reward": round(out["alpine-1"][1], 1),
                      "max_training_distance_m": None, "nets": args.nets, "tag": args.tag})
@@ -388,7 +395,7 @@ def plot(curves: dict, path: Path) -> None:
         k = min(10, len(y))
         ax.plot(x[k - 1:], np.convolve(y, np.ones(k) / k, "valid"), lw=1.0,
                 color=pts.get_facecolor()[0], label=f"{name} (mean of {k})")
-    ax.axhline(LAP_M["aalborg"], color="k", ls="--", lw=0.8, label="one lap of Aalborg")
+    ax.axhline(lap_m("aalborg"), color="k", ls="--", lw=0.8, label="one lap of Aalborg")
     ax.set_xlabel("env steps of the whale")
     ax.set_ylabel("distance in the training episode (m)")
     ax.set_title("DDPG on Aalborg: distance per training episode (dots) and its running mean")
