@@ -4,14 +4,36 @@ Keys: `PRNGKey(seed)` splits into (init_key, loop_key); iteration t uses
 `iteration_keys(loop_key, t) = split(fold_in(loop_key, t), 3)` -> (ask, tell, fitness) keys,
 the same on both paths and after a resume, so the same seed and the same fitness values
 give bit-identical runs whichever path runs them.
+
+Compiled runs are cached in the process, keyed by the settings that fix the program: the
+fitness function's identity, the search space (names, kinds, bounds: its decode is traced
+into the run), n_whales, n_iterations, variant, maximize, fitness_with_key and the dtype;
+the whole-run scan and the per-iteration step (run_dir / on_iteration) are built lazily in
+the same entry. So a second `optimize(f, space, ...)` with the same `f` neither re-traces
+`f` nor recompiles, whatever the seed; another function object recompiles, and that
+includes a new `lambda` (or closure) written at each call: pass the same function to reuse
+the compiled run. The cache holds the fitness weakly where Python can (a bound method by its
+object and function), and at most `CACHE_SIZE` entries; like `jax.jit`, it freezes what `f`
+read from Python state when it was traced, so call `clear_cache()` after changing such
+state. The result is decoded with NumPy (`SearchSpace.decode` on NumPy input), not jitted.
+
+Across processes, JAX's persistent compilation cache saves most of the first call's
+compile. The library does not switch it on (no global `jax.config` below the application
+root); `python -m woa_jax.run --compile-cache DIR` does, and a notebook does it once with
+
+    jax.config.update("jax_compilation_cache_dir", "/path/to/cache")
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)  # keep small ones too
 """
 
 from __future__ import annotations
 
+import inspect
 import sys
 import types
 import warnings
-from collections.abc import Callable, Mapping
+import weakref
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,10 +45,12 @@ from flax import serialization, struct
 
 from woa_jax import checkpoint, woa
 from woa_jax.optimizers import OPTIMIZERS, iteration_keys, make_optimizer, score, seed_keys
-from woa_jax.space import SearchSpace
+from woa_jax.space import Integer, SearchSpace
 
 BACKENDS = ("auto", "jax", "host")
 BOUND_TOL = 0.01
+CACHE_SIZE = 64  # compiled-run cache entries kept (least recently used dropped first)
+DTYPE = jnp.float32  # positions and scores of `optimize`'s runs
 
 
 class BoundWarning(UserWarning):
@@ -160,10 +184,82 @@ def _settings(space, n_whales, n_iterations, seed, maximize, variant, fitness_wi
     }
 
 
-def _box_fitness(fitness_fn: Callable, space: SearchSpace, with_key: bool) -> Callable:
+def _box_fitness(fitness_ref: Callable, space: SearchSpace, with_key: bool) -> Callable:
+    """The fitness of box positions; `fitness_ref()` gives the (weakly held) fitness_fn."""
     if with_key:
-        return lambda k, x: fitness_fn(k, space.decode(x))
-    return lambda x: fitness_fn(space.decode(x))
+        return lambda k, x: fitness_ref()(k, space.decode(x))
+    return lambda x: fitness_ref()(space.decode(x))
+
+
+@dataclass
+class _Compiled:
+    """One cache entry: the params, the box fitness and its jitted programs (built lazily)."""
+
+    fitness_ref: Callable[[], Callable | None]  # the fitness_fn, or None once it is gone
+    params: woa.WOAParams
+    box_fitness: Callable
+    traces: bool | None = None  # backend "auto"'s verdict: does the fitness trace in JAX?
+    run: Callable | None = None  # jit(make_run(...)): the whole run, one scan
+    step: Callable | None = None  # jit(make_step(...)): one iteration (run_dir/on_iteration)
+
+
+_CACHE: OrderedDict[Hashable, _Compiled] = OrderedDict()
+_CACHE_STATS = {"hits": 0, "misses": 0}
+
+
+def clear_cache() -> None:
+    """Forget every compiled run (the next `optimize` call traces and compiles anew)."""
+    _CACHE.clear()
+    _CACHE_STATS.update(hits=0, misses=0)
+
+
+def cache_info() -> dict[str, int]:
+    """Entries in the compiled-run cache and its hits and misses since the last clear."""
+    return {"entries": len(_CACHE), **_CACHE_STATS}
+
+
+def _fitness_ref(fn: Callable) -> tuple[Hashable, Callable[[], Callable | None]]:
+    """(identity, reference) of a fitness function: weak where Python allows it."""
+    if inspect.ismethod(fn):  # `obj.f` is a new object at each access: key by obj and f
+        return ("method", id(fn.__self__), id(fn.__func__)), weakref.WeakMethod(fn)
+    try:
+        return ("function", id(fn)), weakref.ref(fn)
+    except TypeError:  # not weakly referenceable: held until its entry leaves the cache
+        return ("function", id(fn)), lambda: fn
+
+
+def _space_key(space: SearchSpace) -> tuple:
+    """What the traced decode bakes in: each dimension's name, kind and bounds."""
+    return tuple((n, d.kind, d.lo, d.hi) for n, d in space.dims.items())
+
+
+def _compiled(fitness_fn: Callable, space: SearchSpace, n_whales, n_iterations, variant,
+              maximize, fitness_with_key) -> _Compiled:
+    """The cache entry for these static settings, made (and params validated) on a miss."""
+    ident, ref = _fitness_ref(fitness_fn)
+    key = (ident, _space_key(space), type(n_whales), n_whales, type(n_iterations),
+           n_iterations, variant, bool(maximize), bool(fitness_with_key), jnp.dtype(DTYPE).name)
+    try:
+        entry = _CACHE.get(key)
+    except TypeError:  # an unhashable setting: make_params below says what is wrong
+        entry, key = None, None
+    held = None if entry is None else entry.fitness_ref()
+    if held is fitness_fn or (inspect.ismethod(fitness_fn) and held == fitness_fn):
+        _CACHE.move_to_end(key)
+        _CACHE_STATS["hits"] += 1
+        return entry
+    params = woa.make_params(np.zeros(space.n_dims), np.ones(space.n_dims), n_whales=n_whales,
+                             n_iterations=n_iterations, variant=variant, maximize=maximize,
+                             dtype=DTYPE)
+    entry = _Compiled(ref, params, _box_fitness(ref, space, fitness_with_key))
+    _CACHE_STATS["misses"] += 1
+    if key is not None:
+        for k in [k for k, e in _CACHE.items() if e.fitness_ref() is None]:
+            del _CACHE[k]  # its function was collected: nobody can pass it again
+        _CACHE[key] = entry
+        while len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    return entry
 
 
 def _traces_in_jax(box_fitness, params, with_key) -> bool:
@@ -286,22 +382,26 @@ def optimize(
                          "or 'auto', got 'jax'")
     if not isinstance(seed, int | np.integer) or isinstance(seed, bool):
         raise ValueError(f"seed must be an integer, got {seed!r}")
-    params = woa.make_params(
-        np.zeros(space.n_dims),
-        np.ones(space.n_dims),
-        n_whales=n_whales,
-        n_iterations=n_iterations,
-        variant=variant,
-        maximize=maximize,
-    )
+    entry = _compiled(fitness_fn, space, n_whales, n_iterations, variant, maximize,
+                      fitness_with_key)
+    params = entry.params
     settings = _settings(space, n_whales, n_iterations, int(seed), maximize, variant,
                          fitness_with_key, optimizer)
     if optimizer != "woa":
         return _optimize_other(optimizer, fitness_fn, space, params, settings, int(seed),
                                fitness_with_key, run_dir, on_iteration)
-    box_fitness = _box_fitness(fitness_fn, space, fitness_with_key)
     if backend == "auto":
-        backend = "jax" if _traces_in_jax(box_fitness, params, fitness_with_key) else "host"
+        if entry.traces is None:
+            entry.traces = _traces_in_jax(entry.box_fitness, params, fitness_with_key)
+        backend = "jax" if entry.traces else "host"
+
+    if backend == "jax" and run_dir is None and on_iteration is None:
+        if entry.run is None:
+            entry.run = jax.jit(make_run(entry.box_fitness, params,
+                                         fitness_with_key=fitness_with_key))
+        state, trace = entry.run(jax.random.PRNGKey(int(seed)))
+        hist = {k: np.asarray(getattr(trace, k)) for k in _Recorder.KEYS}
+        return _result(space, params, state, hist, backend, settings)
 
     init_key, loop_key = seed_keys(int(seed))
     state = woa.init(init_key, params)
@@ -312,37 +412,33 @@ def optimize(
         if saved is not None:
             state = serialization.from_state_dict(state, saved["state"])
             state = jax.tree.map(jnp.asarray, state)
-
-    if backend == "jax" and run_dir is None and on_iteration is None:
-        run = jax.jit(make_run(box_fitness, params, fitness_with_key=fitness_with_key))
-        state, trace = run(jax.random.PRNGKey(int(seed)))
-        hist = {k: np.asarray(getattr(trace, k)) for k in _Recorder.KEYS}
-    else:
-        hist = _loop(fitness_fn, box_fitness, space, params, state, loop_key, backend,
-                     fitness_with_key, run_dir, on_iteration, saved)
-        state = hist.pop("state")
+    if backend == "jax" and entry.step is None:
+        entry.step = jax.jit(make_step(entry.box_fitness, params,
+                                       fitness_with_key=fitness_with_key))
+    hist = _loop(fitness_fn, entry.step, space, params, state, loop_key, backend,
+                 fitness_with_key, run_dir, on_iteration, saved)
+    state = hist.pop("state")
     return _result(space, params, state, hist, backend, settings)
 
 
-def _loop(fitness_fn, box_fitness, space, params, state, loop_key, backend, with_key,
+_ask, _tell = jax.jit(woa.ask), jax.jit(woa.tell)  # params are arguments: one jit for all
+
+
+def _loop(fitness_fn, step, space, params, state, loop_key, backend, with_key,
           run_dir, on_iteration, saved) -> dict:
-    """Iterate from state.iteration to T (host fitness or jitted jax steps)."""
+    """Iterate from state.iteration to T (host fitness, or the jitted jax `step`)."""
     rec = _Recorder(saved["history"] if saved else None)
-    decode = jax.jit(space.decode)
-    if backend == "jax":
-        step = jax.jit(make_step(box_fitness, params, fitness_with_key=with_key))
-    ask, tell = jax.jit(woa.ask), jax.jit(woa.tell)
     for t in range(int(state.iteration), params.n_iterations):
         if backend == "jax":
             state, row = step(state, loop_key, t)
-            values = _to_numpy(decode(row.positions), space.names)
+            values = _decode_numpy(space, row.positions)
         else:
             ask_key, tell_key, fit_key = iteration_keys(loop_key, t)
-            x, state = ask(ask_key, state, params)
-            values = _to_numpy(decode(x), space.names)
+            x, state = _ask(ask_key, state, params)
+            values = _decode_numpy(space, x)
             f = fitness_fn(fit_key, values) if with_key else fitness_fn(values)
             f = _check_fitness(f, params.n_whales)
-            state = tell(tell_key, x, f, state, params)
+            state = _tell(tell_key, x, f, state, params)
             row = Trace(x, f, state.leader_position, state.leader_score)
         rec.add(row)
         if on_iteration is not None:
@@ -366,7 +462,6 @@ def _optimize_other(name, fitness_fn, space, params, settings, seed, with_key, r
         saved = checkpoint.load(Path(run_dir))
     done = saved["history"]["fitness"].shape[0] if saved else 0
     loop_key = seed_keys(seed)[1]
-    decode = jax.jit(space.decode)
     rec = _Recorder()
     leader_pos = np.full(space.n_dims, 0.5, np.float32)
     leader_score = np.float32(np.inf)
@@ -379,7 +474,7 @@ def _optimize_other(name, fitness_fn, space, params, settings, seed, with_key, r
                                    "points than saved (is the optimizer's library version "
                                    "the same?)")
         else:
-            values = _to_numpy(decode(x), space.names)
+            values = _decode_numpy(space, x)
             fit_key = iteration_keys(loop_key, t)[2]
             f = fitness_fn(fit_key, values) if with_key else fitness_fn(values)
             f = np.asarray(_check_fitness(f, n))
@@ -397,9 +492,22 @@ def _optimize_other(name, fitness_fn, space, params, settings, seed, with_key, r
     return _result(space, params, None, rec.arrays(), "host", settings, name)
 
 
-def _to_numpy(values: Mapping[str, Any], names=None) -> dict[str, np.ndarray]:
-    """NumPy copies, in `names` order (jit returns dicts sorted by key)."""
-    return {k: np.array(values[k]) for k in (names or values)}
+def _decode_numpy(space: SearchSpace, unit: Any) -> dict[str, np.ndarray]:
+    """Box positions [..., D] -> fresh NumPy values in name order (float32; Integer int32).
+
+    `space.decode` on NumPy, so nothing is jitted; its values equal the traced decode's to
+    float32 rounding (XLA may fuse the multiply-add; a log-uniform value's exponent
+    carries it into a relative 1e-6), integers exactly.
+    """
+    values = space.decode(np.asarray(unit, np.float32))
+    return {n: np.asarray(values[n], np.int32 if isinstance(d, Integer) else np.float32)
+            for n, d in space.dims.items()}
+
+
+def _from_score(score: Any, maximize: bool) -> np.ndarray:
+    """`woa.from_score` in NumPy (a sign and a select: the same bits, no dispatch)."""
+    s = np.asarray(score, np.float32)
+    return np.where(np.isfinite(s), -s if maximize else s, np.float32(np.nan))
 
 
 def _check_fitness(f: Any, n: int) -> jax.Array:
@@ -411,22 +519,21 @@ def _check_fitness(f: Any, n: int) -> jax.Array:
 
 
 def _result(space, params, state, hist, backend, settings, optimizer="woa") -> Result:
-    decode = jax.jit(space.decode)
     if state is not None:
         best_pos = np.asarray(state.leader_position)
         best_score, n_evals = state.leader_score, int(state.n_evaluations)
     else:
         best_pos, best_score = hist["leader_position"][-1], hist["leader_score"][-1]
         n_evals = int(hist["fitness"].size)
-    best = {k: v.item() for k, v in _to_numpy(decode(best_pos), space.names).items()}
-    best_fitness = float(woa.from_score(jnp.asarray(best_score), params.maximize))
-    leader_fit = np.asarray(woa.from_score(jnp.asarray(hist["leader_score"]), params.maximize))
+    best = {k: v.item() for k, v in _decode_numpy(space, best_pos).items()}
+    best_fitness = float(_from_score(best_score, params.maximize))
+    leader_fit = _from_score(hist["leader_score"], params.maximize)
     history = History(
         positions=hist["positions"],
-        values=_to_numpy(decode(hist["positions"]), space.names),
+        values=_decode_numpy(space, hist["positions"]),
         fitness=hist["fitness"],
         leader_position=hist["leader_position"],
-        leader_values=_to_numpy(decode(hist["leader_position"]), space.names),
+        leader_values=_decode_numpy(space, hist["leader_position"]),
         leader_fitness=leader_fit,
     )
     flags = space.at_bound(best_pos, BOUND_TOL)
