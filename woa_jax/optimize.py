@@ -341,7 +341,11 @@ def optimize(
         fitness_fn: `fitness_fn(values)` (or `fitness_fn(key, values)` with
             `fitness_with_key`) where `values` maps each dimension name to an array [N] of
             decoded values (Integer dims as int32); returns fitness [N]. On the jax path the
-            arrays are JAX (traced), on the host path NumPy.
+            arrays are JAX (traced), on the host path NumPy. The jax path's compiled run is
+            cached per function object and static settings: pass the same function again
+            (not a new lambda) and a later call neither traces nor compiles (see
+            `clear_cache`; the persistent compile cache is set up by the caller, see the
+            module docstring).
         space: the `SearchSpace` (encoded to the unit box for the optimiser).
         n_whales, n_iterations, seed: population size N, iterations T, PRNG seed.
         maximize: maximise (True) or minimise the fitness; NaN/inf count as worst.
