@@ -88,6 +88,14 @@ class DDPGConfig:
     last bits of a whale's floats, depend on the batch width; with groups of k a whale's
     results depend only on its group, so any split of the population into chunks of a
     multiple of k (Ray tasks, sub-populations) is bitwise the whole population.
+
+    ``batch_buckets``: None samples every whale's minibatch at ``max_batch_size`` and masks
+    it to the whale's own size (its cost is the largest batch's). A tuple of increasing
+    sizes ending at ``max_batch_size`` (``ddpg_jax.config.batch_ladder``) compiles the update
+    once per size; each step runs only the branch of the smallest bucket >= the whale's batch
+    (a ``lax.switch`` on an unbatched index, so needs ``lane_group=1``). The whale's samples
+    are the first ``bucket`` of the same ``max_batch_size`` draws and the loss is still the
+    mean over exactly its own ``b``; only the reduction's rounding differs from None.
     """
 
     actor_hidden: tuple[int, ...] = (300, 300)      # Table 3
@@ -115,6 +123,7 @@ class DDPGConfig:
     max_recorded_episodes: int | None = None        # default: n_episodes (or 1000)
     chunk_steps: int = 1_000                        # env steps per run_chunk call
     lane_group: int | None = None                   # whales per compiled group (see below)
+    batch_buckets: tuple[int, ...] | None = None    # minibatch sizes compiled (see below)
 
     def __post_init__(self) -> None:
         def bad(field: str, allowed: str) -> None:
@@ -134,6 +143,15 @@ class DDPGConfig:
                 bad(f, "None or an integer >= 1")
         if self.warmup_steps < 0:
             bad("warmup_steps", "an integer >= 0")
+        if self.batch_buckets is not None:
+            b = tuple(int(x) for x in self.batch_buckets)
+            if (not b or min(b) < 1 or list(b) != sorted(set(b))
+                    or b[-1] != self.max_batch_size):
+                bad("batch_buckets", f"None or increasing sizes >= 1 ending at max_batch_size="
+                    f"{self.max_batch_size}")
+            if self.lane_group != 1:
+                bad("batch_buckets", "None unless lane_group=1 (a bucket is chosen per whale "
+                    "at run time, which needs a lane group of one whale)")
         if len(self.critic_hidden) != 2:
             bad("critic_hidden", "two widths (the action enters the second layer)")
         if not self.actor_hidden or min(self.actor_hidden) < 1 or min(self.critic_hidden) < 1:
@@ -187,6 +205,19 @@ class DDPGConfig:
         kw = {k: tuple(v) if isinstance(v, list | tuple) else v for k, v in d.items()
               if k in names}
         return cls(**kw)
+
+
+def batch_ladder(max_batch: int, step: int = 32) -> tuple[int, ...]:
+    """Minibatch buckets step, 2 step, ... up to max_batch (which is always the last)."""
+    if step < 1:
+        raise ValueError(f"batch_ladder: step={step}; allowed: an integer >= 1")
+    return tuple(range(step, max_batch, step)) + (int(max_batch),)
+
+
+def bucket_of(buckets: tuple[int, ...], batch_size: Any) -> Any:
+    """Index of the smallest bucket >= batch_size (jnp; batch_size <= buckets[-1])."""
+    sizes = jnp.asarray(buckets, jnp.int32)
+    return jnp.searchsorted(sizes, jnp.asarray(batch_size).astype(jnp.int32))
 
 
 def check_hparams(hp: HParams, config: DDPGConfig) -> None:

@@ -53,8 +53,13 @@ def buffer_add(buf: Buffer, obs: jax.Array, action: jax.Array, reward: jax.Array
                   jnp.where(valid, jnp.minimum(buf.size + 1, cap), buf.size))
 
 
-def buffer_sample(key: jax.Array, buf: Buffer, max_batch: int) -> Batch:
-    """max_batch transitions uniformly with replacement from the filled part."""
+def buffer_sample(key: jax.Array, buf: Buffer, max_batch: int, n: int | None = None) -> Batch:
+    """max_batch transitions uniformly with replacement from the filled part.
+
+    ``n``: keep only the first n of those max_batch draws (the same indices whatever n).
+    """
     idx = jax.random.randint(key, (max_batch,), 0, jnp.maximum(buf.size, 1))
+    if n is not None:
+        idx = idx[:n]
     return Batch(buf.obs[idx], buf.action[idx], buf.reward[idx], buf.next_obs[idx],
                  buf.terminated[idx])

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from ddpg_jax.config import DDPGConfig, HParams, check_hparams
+from ddpg_jax.config import DDPGConfig, HParams, bucket_of, check_hparams
 from ddpg_jax.env_api import BatchEnv
 from ddpg_jax.learner import Learner, all_finite, ddpg_update, learner_init
 from ddpg_jax.networks import Params, actor_apply
@@ -194,14 +194,23 @@ class Trainer:
         buf = jax.vmap(buffer_add)(st.buffer, st.obs, a, r, info["terminal_obs"], term, active)
         learn = active & (buf.size >= need)
 
-        def do(args: tuple) -> tuple:
-            lrn, b, kk = args
-            batch = jax.vmap(buffer_sample, in_axes=(0, 0, None))(kk, b, cfg.max_batch_size)
+        def update(args: tuple, n: int | None = None) -> tuple:
+            lrn, b, kk = args  # n: the first n of the max_batch_size draws (a bucket)
+            batch = jax.vmap(buffer_sample, in_axes=(0, 0, None, None))(
+                kk, b, cfg.max_batch_size, n)
             new, cl, al = jax.vmap(ddpg_update, in_axes=(0, 0, 0, 0, 0, None))(
                 lrn, batch, st.hp.gamma, st.hp.tau, st.hp.batch_size, cfg)
             ok = jnp.isfinite(cl) & jnp.isfinite(al) & jax.vmap(all_finite)(
                 (new.actor, new.critic))
             return new, cl, al, ok
+
+        def do(args: tuple) -> tuple:
+            if cfg.batch_buckets is None:
+                return update(args)
+            # one whale per lane group: an unbatched index, so only one branch executes
+            which = bucket_of(cfg.batch_buckets, st.hp.batch_size[0])
+            branches = [functools.partial(update, n=int(n)) for n in cfg.batch_buckets]
+            return jax.lax.switch(which, branches, args)
 
         def skip(args: tuple) -> tuple:
             z = jnp.zeros(st.obs.shape[0], jnp.float32)

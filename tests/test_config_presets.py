@@ -148,3 +148,21 @@ def test_lane_group_resolution():
     assert C.with_legacy_defaults(old)["lane_group"] == -1
     assert C.diff(old, cpu.replace(lane_group=-1).to_dict()) == []
     assert C.diff(old, cpu.to_dict()) == ["lane_group"]
+
+
+def test_batch_buckets_resolution():
+    from woa_jax import experiment as E
+
+    cpu = C.resolve("smoke", {"lane_group": 1})
+    assert E.ddpg_config(cpu, 512).batch_buckets == tuple(range(32, 513, 32))
+    assert E.ddpg_config(cpu.replace(batch_bucket_step=128), 300).batch_buckets == (
+        128, 256, 300)
+    assert E.ddpg_config(cpu.replace(batch_bucket_step=0), 512).batch_buckets is None
+    assert E.ddpg_config(cpu.replace(lane_group=-1), 512).batch_buckets is None  # one batch
+    assert E.ddpg_config(C.resolve("smoke", {"backend": "torcs"}), 512).batch_buckets is None
+    with pytest.raises(C.ConfigError, match="'batch_bucket_step'"):
+        C.resolve("smoke", {"batch_bucket_step": -1})
+    # a run stored before buckets existed padded every whale, and resumes so
+    old = {k: v for k, v in cpu.to_dict().items() if k != "batch_bucket_step"}
+    assert C.with_legacy_defaults(old)["batch_bucket_step"] == 0
+    assert C.diff(old, cpu.to_dict()) == ["batch_bucket_step"]

@@ -76,6 +76,7 @@ class ExperimentConfig:
     warmup_steps: int = 1_000
     chunk_steps: int = 1_000
     lane_group: int = 0  # 0 = auto (1 on a CPU, else one batch); -1 = one batch; jaxsim only
+    batch_bucket_step: int = 32  # minibatch buckets step, 2 step, ... (lane groups of 1); 0 = pad
     checkpoint_every_s: float = 60.0
     run_dir: str = ""  # "" = runs/<preset>-<timestamp>
     progress: bool = True
@@ -157,6 +158,11 @@ HELP = {
     "vmapped batch of the whole population (fastest on a GPU; on this project's 2-core CPU "
     "~10 %% faster for 64-unit nets, equal for Table 3 nets: benchmarks/lane_groups.py); "
     "0 = auto: 1 on a CPU, -1 on a GPU",
+    "batch_bucket_step": "minibatch buckets: the DDPG update is compiled for batches of N, "
+    "2N, ... up to the search's largest and each whale runs the smallest bucket that holds "
+    "its own batch (masked to exactly its size), so it costs about what its own batch costs; "
+    "needs lane groups of one whale (the CPU default); 0 = pad every whale to the largest "
+    "batch (the code before issue 18; also what lane groups > 1 and TORCS use)",
     "checkpoint_every_s": "seconds between mid-training checkpoints (0: after every chunk)",
     "run_dir": "run directory (default runs/<preset>-<timestamp>)",
     "progress": "show the live progress display",
@@ -383,6 +389,7 @@ def validate(cfg: ExperimentConfig) -> None:
                     "n_seeds", "buffer_size", "chunk_steps"))
     _positive(cfg, ("warmup_steps", "seed", "total_steps", "explore_steps"), 0)
     _positive(cfg, ("lane_group",), -1)
+    _positive(cfg, ("batch_bucket_step",), 0)
     if cfg.lane_group > 0 and cfg.backend != "jaxsim":
         raise ConfigError("option 'lane_group': only with backend jaxsim (TORCS steps all its "
                           f"instances as one batch); allowed: 0 or -1 with backend "
@@ -412,7 +419,8 @@ def validate(cfg: ExperimentConfig) -> None:
 # option's default: runs before lane groups computed the population as one vmapped batch.
 LEGACY_DEFAULTS: dict[str, Any] = {"lane_group": -1, "explore_steps": 0, "episode_rules": "paper",
                                    "no_progress_steps": -1, "stochastic_brake": 0.0,
-                                   "warmup_actions": "policy", "final_init": "3e-3"}
+                                   "warmup_actions": "policy", "final_init": "3e-3",
+                                   "batch_bucket_step": 0}
 
 
 def with_legacy_defaults(stored: dict[str, Any]) -> dict[str, Any]:

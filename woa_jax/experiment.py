@@ -154,6 +154,9 @@ def ddpg_config(cfg: ExperimentConfig, max_batch: int):
                  explore_steps=cfg.explore_steps or None,
                  stochastic_brake=cfg.stochastic_brake, warmup_actions=cfg.warmup_actions,
                  final_init=cfgmod.final_init_value(cfg.final_init))
+    group = lane_group(cfg)
+    buckets = (ddpg_jax.batch_ladder(int(max_batch), cfg.batch_bucket_step)
+               if group == 1 and cfg.batch_bucket_step > 0 else None)
     kw: dict[str, Any] = dict(
         actor_hidden=tuple(cfg.actor_hidden),
         critic_hidden=tuple(cfg.critic_hidden),
@@ -164,7 +167,8 @@ def ddpg_config(cfg: ExperimentConfig, max_batch: int):
         total_steps=cfg.total_steps or None,
         max_episode_steps=cfg.max_steps,
         chunk_steps=cfg.chunk_steps,
-        lane_group=lane_group(cfg),
+        lane_group=group,
+        batch_buckets=buckets,
         **noise,
     )
     kw.update({k: tuple(v) if isinstance(v, list) else v for k, v in cfg.ddpg.items()})
