@@ -80,6 +80,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--budgets", default=None, help="comma list of env steps per whale "
                     "(default 50000,100000,200000,300000)")
     ap.add_argument("--seeds", type=int, default=None, help="seeds per set (default 3)")
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="seeds first-seed .. first-seed+seeds-1 (to split seeds over "
+                    "processes, then --merge)")
     ap.add_argument("--nets", default="table3", help="table3 (300/300, 600/600) or a width "
                     "used for every hidden layer, e.g. 64")
     ap.add_argument("--explore-steps", type=int, default=None,
@@ -237,7 +240,7 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
         if v:
             ddpg_kw[f"ou_{name_}"] = tuple(float(x) for x in v.split(","))
     actor_w, critic_w = nets(args.nets)
-    whales = [(h, s) for h in hp_names for s in range(seeds)]
+    whales = [(h, s) for h in hp_names for s in range(args.first_seed, args.first_seed + seeds)]
     n = len(whales)
     cfg = ddpg_jax.DDPGConfig(
         actor_hidden=actor_w, critic_hidden=critic_w, buffer_capacity=100_000,

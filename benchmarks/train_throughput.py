@@ -1,6 +1,6 @@
 """Training throughput: every whale padded to the search's largest batch, against batch buckets.
 
-    python -m benchmarks.train_throughput [--quick] [--devices N] [--bucket-step 32]
+    python -m benchmarks.train_throughput [--quick] [--processes K] [--bucket-step 32]
 
 Two workloads, both paths in this one process, interleaved in rounds (every whale learning at
 every step; the warm-up is excluded):
@@ -10,12 +10,15 @@ every step; the warm-up is excluded):
 Paths: "old" is the pipeline before issue 18 (every whale's minibatch padded to the search's
 upper bound 512 and masked); "new" is `DDPGConfig.batch_buckets` (`batch_ladder(512, step)`:
 the update compiled per bucket, each whale running only its own), the pipeline's default.
-Both on one CPU device, the CLI's single-threaded Eigen. A second core is used by processes
-(the Ray executor), not by in-process CPU devices: the roofline is also measured on N
-in-process devices at once, which here do not run matmuls in parallel (see the JSON).
+Both on one CPU device, the CLI's single-threaded Eigen. The other cores are used by
+processes, as `--executor ray` splits a population over workers (bitwise the local run with
+lane groups of one): "new, K processes" runs each population split over K worker processes
+(balanced by bucket cost), after the interleaved rounds. In-process CPU devices do not help
+here: the matmul roofline on N in-process devices at once is about one device's (in the JSON).
 Figures: whale env-steps/s (median over rounds), the new/old ratio, useful GFLOP/s (XLA's
 FLOP count of each whale's own, unpadded DDPG update at its own batch size, times its steps,
-over the time) and the matmul roofline measured here (the best of 256^3 to 1024^3 f32 matmuls).
+over the time) and the matmul roofline measured here (the best of 256^3 to 1024^3 f32
+matmuls on one core; K processes: K times it).
 Writes benchmarks/results/train_throughput.json.
 """
 
@@ -45,6 +48,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     "per core)")
     ap.add_argument("--bucket-step", type=int, default=32,
                     help="the new path's bucket ladder step (default 32: 32, 64, ..., 512)")
+    ap.add_argument("--processes", type=int, default=os.cpu_count() or 1,
+                    help="also run the new path split over this many worker processes "
+                    "(default: one per core; 1 = skip)")
     ap.add_argument("--out", default=str(RESULTS))
     return ap.parse_args(argv)
 
@@ -172,6 +178,83 @@ def run_workload(w: dict, paths: dict, rounds: int) -> dict:
                    "first_chunk_with_compile_s": compile_s[name]} for name in paths}
 
 
+def snake_split(costs: list[int], k: int) -> list[list[int]]:
+    """Whale indices in k equal slices of similar total cost (sorted, dealt in snake order)."""
+    order = sorted(range(len(costs)), key=lambda i: -costs[i])
+    out: list[list[int]] = [[] for _ in range(k)]
+    for r, i in enumerate(order):
+        lap, col = divmod(r, k)
+        out[col if lap % 2 == 0 else k - 1 - col].append(i)
+    return [sorted(o) for o in out]
+
+
+def process_worker(w: dict, buckets: tuple, pops: list[list[int]], rounds: int, barrier,
+                   queue) -> None:
+    """One worker process: its slice of each population, rounds started at the barrier."""
+    import jax
+
+    from ddpg_jax import HParams
+
+    tr = make_trainer({**w, "populations": pops}, buckets)
+    times = []
+    for pop in pops:
+        n = len(pop)
+        hp = HParams.create([1e-4] * n, [1e-3] * n, [0.99] * n, [1e-3] * n, pop)
+        st = tr.run_chunk(tr.init(jax.random.key(0), hp))
+        while tr.progress(st)["updates"].min() == 0:
+            st = tr.run_chunk(st)
+        jax.block_until_ready(st)
+        ts = []
+        for _ in range(rounds):
+            barrier.wait()
+            t0 = time.perf_counter()
+            st = jax.block_until_ready(tr.run_chunk(st))
+            ts.append(time.perf_counter() - t0)
+        times.append(ts)
+    queue.put(times)
+
+
+def run_processes(w: dict, buckets: tuple, k: int, rounds: int) -> dict:
+    """The new path with each population split over k worker processes (balanced by bucket
+    cost, as `--executor ray` splits whales over workers); a round lasts as long as its
+    slowest worker."""
+    import multiprocessing as mp
+
+    import numpy as np
+
+    from ddpg_jax.config import bucket_of
+
+    ctx = mp.get_context("spawn")
+    barrier, queue = ctx.Barrier(k), ctx.Queue()
+    slices = []
+    for pop in w["populations"]:
+        if len(pop) % k:
+            raise SystemExit(f"--processes {k}: {len(pop)} whales do not split evenly")
+        cost = [buckets[int(i)] for i in np.asarray(bucket_of(buckets, np.array(pop)))]
+        slices.append(snake_split(cost, k))
+    procs = [ctx.Process(target=process_worker, args=(
+        w, buckets, [[pop[i] for i in sl[j]] for pop, sl in zip(w["populations"], slices,
+                                                            strict=True)],
+        rounds, barrier, queue)) for j in range(k)]
+    t0 = time.perf_counter()
+    for p in procs:
+        p.start()
+    per_proc = [queue.get() for _ in procs]
+    for p in procs:
+        p.join()
+    total_s, whale_steps = 0.0, 0
+    for i, pop in enumerate(w["populations"]):
+        rounds_s = [max(t[i][r] for t in per_proc) for r in range(rounds)]
+        total_s += statistics.median(rounds_s)
+        whale_steps += len(pop) * w["steps"]
+        print(f"  batches {pop} over {k} processes {[[pop[j] for j in s] for s in slices[i]]}:"
+              f" {len(pop) * w['steps'] / statistics.median(rounds_s):.0f} whale-steps/s",
+              flush=True)
+    return {"whale_steps_per_s": whale_steps / total_s, "total_s": total_s,
+            "wall_incl_compile_s": round(time.perf_counter() - t0, 1),
+            "slices": slices}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark, print its figures and write the JSON."""
     args = parse_args(argv)
@@ -188,6 +271,8 @@ def main(argv: list[str] | None = None) -> int:
     rounds = args.rounds or (2 if args.quick else 5)
     buckets = ddpg_jax.batch_ladder(MAX_BATCH, args.bucket_step)
     paths = {"old: padded to 512": None, f"new: buckets of {args.bucket_step}": buckets}
+    new_name = list(paths)[1]
+    proc_name = f"{new_name}, {args.processes} processes"
     load0 = os.getloadavg()
     roof = {d: roofline_gflops(d) for d in sorted({1, args.devices})}
     scaling = roof[args.devices] / roof[1]
@@ -199,18 +284,30 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{w['name']}: populations {w['populations']}, nets {w['actor']}/{w['critic']}",
               flush=True)
         res = run_workload(w, paths, rounds)
-        for name in paths:
-            r, devices = res[name], 1
+        if args.processes > 1:
+            from benchmarks.train_throughput import run_processes as run_procs
+
+            pr = run_procs(w, buckets, args.processes, rounds)
+            pr["useful_gflops"] = (res[new_name]["useful_gflops"]
+                                   * pr["whale_steps_per_s"] / res[new_name]["whale_steps_per_s"])
+            res[proc_name] = pr
+        for name in [*paths, *([proc_name] if args.processes > 1 else [])]:
+            # one core's roofline; k processes: k times it (processes scale linearly here)
+            r = res[name]
+            rf = roof[1] * (args.processes if name == proc_name else 1)
             rows.append({"workload": w["name"], "path": name,
                          "whale_steps_per_s": round(r["whale_steps_per_s"], 1),
                          "useful_gflops": round(r["useful_gflops"], 2),
-                         "roofline_gflops": round(roof[devices], 2),
-                         "fraction_of_roofline": round(r["useful_gflops"] / roof[devices], 3)})
-            print(f"  {name:34s} {r['whale_steps_per_s']:9.1f} whale-steps/s  "
+                         "roofline_gflops": round(rf, 2),
+                         "fraction_of_roofline": round(r["useful_gflops"] / rf, 3)})
+            print(f"  {name:40s} {r['whale_steps_per_s']:9.1f} whale-steps/s  "
                   f"{r['useful_gflops']:7.2f} useful GFLOP/s = "
-                  f"{r['useful_gflops'] / roof[devices]:.0%} of {roof[devices]:.1f}", flush=True)
+                  f"{r['useful_gflops'] / rf:.0%} of {rf:.1f}", flush=True)
         old, new = (res[name]["whale_steps_per_s"] for name in paths)
         ratios[w["name"]] = round(new / old, 2)
+        if args.processes > 1:
+            ratios[f"{w['name']}, {args.processes} processes"] = round(
+                res[proc_name]["whale_steps_per_s"] / old, 2)
         detail[w["name"]] = {"populations": w["populations"], "steps_per_round": w["steps"],
                              "actor": w["actor"], "critic": w["critic"], "paths": res}
         print(f"  ratio new/old: x{ratios[w['name']]:.2f}", flush=True)

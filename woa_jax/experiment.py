@@ -554,14 +554,18 @@ class Experiment:
 def calibrate(exp: Experiment) -> dict[str, float]:
     """Time the search's trainer: compile, then one chunk past the warm-up.
 
-    Uses the reference hyperparameters for every whale and its own key, so it changes
-    nothing in the run; the compiled trainer is cached and reused by the search.
+    Uses the reference hyperparameters for every whale, with batch sizes spread evenly over
+    the search space's range (a whale costs what its own batch costs, see
+    ``batch_bucket_step``: this is a drawn population's expected cost), and its own key, so
+    it changes nothing in the run; the compiled trainer is cached and reused by the search.
     Returns compile_s, chunk_s and pop_steps_per_s (population env steps per second).
     """
     cfg = exp.cfg
     n = cfg.n_whales
     trainer = exp.engine.trainer(n, exp._search_max_batch())
-    hp = _hparams({k: np.full(n, v) for k, v in REFERENCE_HP.items()})
+    dim = exp.space.dims["batch_size"]
+    hp = _hparams({**{k: np.full(n, v) for k, v in REFERENCE_HP.items()},
+                   "batch_size": np.linspace(dim.lo, dim.hi, n).round().astype(np.int32)})
     t0 = time.monotonic()
     state = trainer.init(jax.random.fold_in(exp.root_key, 99), hp)
     state = trainer.run_chunk(state)
