@@ -100,12 +100,13 @@ def update_flops(w: dict, b: int) -> float:
     import ddpg_jax
     from ddpg_jax.learner import ddpg_update, learner_init
     from ddpg_jax.replay import Batch
+    from sim_track.obs import OBS_DIM
 
     cfg = ddpg_jax.DDPGConfig(actor_hidden=w["actor"], critic_hidden=w["critic"],
                               max_batch_size=b)
-    lrn = learner_init(jax.random.key(0), 29, 1e-4, 1e-3, cfg)
+    lrn = learner_init(jax.random.key(0), OBS_DIM, 1e-4, 1e-3, cfg)
     z = lambda *s: jnp.zeros((b, *s), jnp.float32)  # noqa: E731
-    batch = Batch(z(29), z(3), z(), z(29), z())
+    batch = Batch(z(OBS_DIM), z(cfg.action_dim), z(), z(OBS_DIM), z())
     lowered = jax.jit(ddpg_update, static_argnums=5).lower(lrn, batch, 0.99, 1e-3, b, cfg)
     cost = lowered.compile().cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
@@ -285,6 +286,8 @@ def main(argv: list[str] | None = None) -> int:
               flush=True)
         res = run_workload(w, paths, rounds)
         if args.processes > 1:
+            # by its module name, so the spawned workers unpickle process_worker from it
+            # (not from __main__)
             from benchmarks.train_throughput import run_processes as run_procs
 
             pr = run_procs(w, buckets, args.processes, rounds)
@@ -292,7 +295,8 @@ def main(argv: list[str] | None = None) -> int:
                                    * pr["whale_steps_per_s"] / res[new_name]["whale_steps_per_s"])
             res[proc_name] = pr
         for name in [*paths, *([proc_name] if args.processes > 1 else [])]:
-            # one core's roofline; k processes: k times it (processes scale linearly here)
+            # one core's roofline; k processes: k times it (k NumPy matmul processes do run
+            # in parallel here; the training's own scaling is what the row measures)
             r = res[name]
             rf = roof[1] * (args.processes if name == proc_name else 1)
             rows.append({"workload": w["name"], "path": name,

@@ -8,8 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from woa_jax import optimize, woa
-from woa_jax.optimize import _decode_numpy, _from_score, cache_info, clear_cache
+from woa_jax import optimize
+from woa_jax.optimize import _decode_numpy, cache_info, clear_cache
 from woa_jax.space import Integer, LogUniform, SearchSpace, Uniform
 
 pytestmark = pytest.mark.filterwarnings("ignore::woa_jax.optimize.BoundWarning")
@@ -187,12 +187,3 @@ def test_numpy_decode_equals_jax_decode():
     # Python-float results of one point, as Result.best gets them
     one = _decode_numpy(space, unit[10])
     assert all(v.shape == () for v in one.values())
-
-
-@pytest.mark.parametrize("maximize", [True, False])
-def test_numpy_from_score_equals_woa(maximize):
-    s = np.array([0.0, -0.0, 1.5, -2.25, np.inf, -np.inf, np.nan, 3e38], np.float32)
-    want = np.asarray(woa.from_score(jnp.asarray(s), maximize))
-    got = _from_score(s, maximize)
-    assert got.dtype == want.dtype
-    np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))

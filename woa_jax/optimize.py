@@ -508,12 +508,6 @@ def _decode_numpy(space: SearchSpace, unit: Any) -> dict[str, np.ndarray]:
             for n, d in space.dims.items()}
 
 
-def _from_score(score: Any, maximize: bool) -> np.ndarray:
-    """`woa.from_score` in NumPy (a sign and a select: the same bits, no dispatch)."""
-    s = np.asarray(score, np.float32)
-    return np.where(np.isfinite(s), -s if maximize else s, np.float32(np.nan))
-
-
 def _check_fitness(f: Any, n: int) -> jax.Array:
     arr = np.asarray(f, dtype=np.float32)
     if arr.size != n:
@@ -530,8 +524,8 @@ def _result(space, params, state, hist, backend, settings, optimizer="woa") -> R
         best_pos, best_score = hist["leader_position"][-1], hist["leader_score"][-1]
         n_evals = int(hist["fitness"].size)
     best = {k: v.item() for k, v in _decode_numpy(space, best_pos).items()}
-    best_fitness = float(_from_score(best_score, params.maximize))
-    leader_fit = _from_score(hist["leader_score"], params.maximize)
+    best_fitness = float(woa.from_score(jnp.asarray(best_score), params.maximize))
+    leader_fit = np.asarray(woa.from_score(jnp.asarray(hist["leader_score"]), params.maximize))
     history = History(
         positions=hist["positions"],
         values=_decode_numpy(space, hist["positions"]),
