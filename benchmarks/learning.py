@@ -62,6 +62,23 @@ VARIANTS: dict[str, tuple[dict, dict, int]] = {
     "ref_rules_brake_rs": (dict(noise="annealed", stochastic_brake=0.1, final_init="fan_in",
                                 **TORCS_NOISE), {"rules": "reference", "random_start": True},
                            10_000),
+    # the annealed noise without the pull of the steer towards 0 (theta 0 on steer: at eps 1
+    # the reference form's 0.4 a + 0.3 N caps the mean steer at 0.4, a 17.6 m radius,
+    # wider than Aalborg's first corner of ~12 m)
+    "annealed_steer_free": (dict(noise="annealed", **{**TORCS_NOISE, "ou_theta": (0.0, 1.0,
+                                                                                1.0)}), {},
+                            10_000),
+    # the annealed noise with brake bursts (ddpg_jax.noise; not in the reference code)
+    "annealed_bursts": (dict(noise="annealed", brake_burst_rate=0.01, **TORCS_NOISE), {},
+                        10_000),
+    # the annealed noise with the actor's pre-activation penalty (ddpg_jax.losses)
+    "annealed_preact": (dict(noise="annealed", actor_preact_penalty=1.0, **TORCS_NOISE), {},
+                        10_000),
+    # the annealed noise, rewards scaled by 1/100 for learning (Q ~ 10^2 instead of 10^4)
+    "annealed_rscale": (dict(noise="annealed", reward_scale=0.01, **TORCS_NOISE), {}, 10_000),
+    # both
+    "annealed_bursts_preact": (dict(noise="annealed", brake_burst_rate=0.01,
+                                    actor_preact_penalty=1.0, **TORCS_NOISE), {}, 10_000),
 }
 DEFAULT_VARIANTS = ("ou_torcs", "annealed", "ref_rules_brake_rs")
 
@@ -94,6 +111,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="override the rules' no-progress rule (0 = off)")
     ap.add_argument("--stochastic-brake", type=float, default=None,
                     help="override the variant's stochastic-brake probability")
+    ap.add_argument("--brake-burst-rate", type=float, default=None,
+                    help="override the variant's brake-burst rate (per step, times eps)")
+    ap.add_argument("--brake-burst-steps", type=int, default=None, help="a burst's length")
+    ap.add_argument("--brake-burst", default=None,
+                    help="a burst's brake (theta,mu,sigma), e.g. 1,0.5,0.2")
+    ap.add_argument("--reward-scale", type=float, default=None,
+                    help="override the replay's reward scale (learning only)")
+    ap.add_argument("--preact-penalty", type=float, default=None,
+                    help="override the actor's pre-activation penalty")
     for name_ in ("theta", "mu", "sigma"):
         ap.add_argument(f"--ou-{name_}", default=None,
                         help=f"override the noise's {name_} (steer,accel,brake)")
@@ -113,6 +139,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                     help="only combine these result files into --out (with its .md, .png)")
     ap.add_argument("--tag", default="", help="a label stored with every run")
+    ap.add_argument("--save-agents", action="store_true",
+                    help="after each budget, write the population's agents (ddpg_jax."
+                    "save_agent) next to --out as NAME_VARIANT_STEPS.agent.msgpack")
     return ap.parse_args(argv)
 
 
@@ -130,7 +159,8 @@ def greedy(actors: Any, cfg: Any, track: str, env_kw: dict, max_steps: int = 10_
 
     The JAX car is deterministic from the start line, so one episode is the policy's
     result. Returns per actor: distance (m), total reward, steps, lap (a whole lap before
-    the episode ended), off-road share of the steps (|trackPos| > 1), mean speed (km/h).
+    the episode ended), off-road share of the steps (|trackPos| > 1), mean, top and last
+    speed (km/h; the last is the speed at which an ended episode ended).
     """
     import jax
     import numpy as np
@@ -144,7 +174,8 @@ def greedy(actors: Any, cfg: Any, track: str, env_kw: dict, max_steps: int = 10_
     steps = np.maximum(out["steps"], 1)
     return {"distance_m": out["distance"].astype(float), "reward": out["reward"].astype(float),
             "steps": out["steps"].astype(int), "lap": out["distance"] >= lap_m(track),
-            "offroad_share": out["offroad"] / steps, "mean_kmh": out["speed"] / steps}
+            "offroad_share": out["offroad"] / steps, "mean_kmh": out["speed"] / steps,
+            "max_kmh": out["max_kmh"].astype(float), "end_kmh": out["end_kmh"].astype(float)}
 
 
 _ROLLOUTS: dict = {}
@@ -177,14 +208,19 @@ def _rollout(env: Any, cfg: Any) -> Any:
                        distance=c["distance"] + live * info["distance"],
                        reward=c["reward"] + live * r, steps=c["steps"] + c["live"],
                        offroad=c["offroad"] + live * info["off_track"],
-                       speed=c["speed"] + live * c["obs"][:, 21] * 300.0)
+                       speed=c["speed"] + live * c["obs"][:, 21] * 300.0,
+                       max_kmh=jnp.where(c["live"], jnp.maximum(c["max_kmh"],
+                                                                c["obs"][:, 21] * 300.0),
+                                         c["max_kmh"]),
+                       end_kmh=jnp.where(c["live"], c["obs"][:, 21] * 300.0, c["end_kmh"]))
             return nxt, None
 
         z = jnp.zeros(n)
         c0 = dict(obs=obs, st=st, live=jnp.ones(n, bool), distance=z, reward=z,
-                  steps=jnp.zeros(n, jnp.int32), offroad=z, speed=z)
+                  steps=jnp.zeros(n, jnp.int32), offroad=z, speed=z, max_kmh=z, end_kmh=z)
         c = jax.lax.scan(body, c0, None, length=max_steps)[0]
-        return {k: c[k] for k in ("distance", "reward", "steps", "offroad", "speed")}
+        return {k: c[k] for k in ("distance", "reward", "steps", "offroad", "speed",
+                                  "max_kmh", "end_kmh")}
 
     _ROLLOUTS[(env, cfg)] = run
     return run
@@ -209,8 +245,11 @@ def torcs_greedy(actors: Any, cfg: Any, track: str, env_kw: dict,
 
 
 def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds: int,
-                  hp_names: list[str]) -> tuple[list[dict], dict]:
-    """Train one variant's population, evaluating greedily after each budget."""
+                  hp_names: list[str], on_budget: Any = None) -> tuple[list[dict], dict]:
+    """Train one variant's population, evaluating greedily after each budget.
+
+    ``on_budget(runs)`` is called with this variant's runs so far after each budget.
+    """
     import jax
     import numpy as np
 
@@ -235,6 +274,14 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
         env_kw = {**env_kw, "no_progress_steps": args.no_progress_steps}
     if args.stochastic_brake is not None:
         ddpg_kw["stochastic_brake"] = args.stochastic_brake
+    for field, v in (("brake_burst_rate", args.brake_burst_rate),
+                     ("brake_burst_steps", args.brake_burst_steps),
+                     ("actor_preact_penalty", args.preact_penalty),
+                     ("reward_scale", args.reward_scale)):
+        if v is not None:
+            ddpg_kw[field] = v
+    if args.brake_burst:
+        ddpg_kw["brake_burst"] = tuple(float(x) for x in args.brake_burst.split(","))
     for name_ in ("theta", "mu", "sigma"):
         v = getattr(args, f"ou_{name_}")
         if v:
@@ -265,9 +312,14 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
         np.array([s for _, s in whales]))
     st = tr.init(jax.random.key_data(keys), hp)
     runs, t0 = [], time.perf_counter()
+    shown = t0
     for b in sorted(budgets):
-        while int(np.min(tr.progress(st)["steps"])) < b:
+        while (done := int(np.min(tr.progress(st)["steps"]))) < b:
             st = tr.run_chunk(st)
+            if time.perf_counter() - shown > 60:  # progress on long runs
+                shown = time.perf_counter()
+                print(f"  {name}: {done:,} / {max(budgets):,} steps per whale, "
+                      f"{n * done / (shown - t0):,.0f} whale-steps/s", flush=True)
         wall = time.perf_counter() - t0
         res = tr.results(st)
         ev_a = greedy(st.learner.actor, cfg, "aalborg", env_kw)
@@ -284,6 +336,9 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
                 "aalborg_greedy_steps": int(ev_a["steps"][i]),
                 "aalborg_offroad_share": round(float(ev_a["offroad_share"][i]), 4),
                 "aalborg_mean_kmh": round(float(ev_a["mean_kmh"][i]), 1),
+                "aalborg_max_kmh": round(float(ev_a["max_kmh"][i]), 1),
+                "aalborg_end_kmh": round(float(ev_a["end_kmh"][i]), 1),
+                "alpine_mean_kmh": round(float(ev_b["mean_kmh"][i]), 1),
                 "alpine_greedy_distance_m": round(float(ev_b["distance_m"][i]), 1),
                 "alpine_greedy_reward": round(float(ev_b["reward"][i]), 1),
                 "alpine_offroad_share": round(float(ev_b["offroad_share"][i]), 4),
@@ -302,9 +357,18 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
             r = runs[-1]
             print(f"{name:22s} {h:14s} seed {s} {b:>7,} steps {wall:7.0f}s  Aalborg "
                   f"{r['aalborg_greedy_distance_m']:7.0f} m lap={r['aalborg_lap_completed']!s:5}"
-                  f" Alpine-1 {r['alpine_greedy_distance_m']:7.0f} m  train max "
+                  f" ({r['aalborg_max_kmh']:.0f} km/h top, {r['aalborg_end_kmh']:.0f} at the "
+                  f"end) Alpine-1 {r['alpine_greedy_distance_m']:7.0f} m  train max "
                   f"{r['max_training_distance_m']:6.0f} m  ({r['training_episodes']} ep)",
                   flush=True)
+        if on_budget is not None:
+            on_budget(runs)
+        if args.save_agents:
+            from ddpg_jax.checkpoint import agent_from_state, save_agent
+
+            out = Path(args.out)
+            save_agent(out.with_name(f"{out.stem}_{name}_{b}.agent.msgpack"),
+                       agent_from_state(st, cfg))
     if args.torcs_validate:
         for track, key in (("aalborg", "torcs_aalborg"), ("alpine-1", "torcs_alpine")):
             ev = torcs_greedy(st.learner.actor, cfg, track, env_kw)
@@ -453,6 +517,7 @@ def merge(paths: list[str], out_path: Path) -> int:
                       "machine": d.get("machine")})
     out = {"benchmark": "learning", "runs": runs, "curves": curves, "parts": parts}
     write_outputs(out, out_path)
+    partial.unlink(missing_ok=True)
     return 0
 
 
@@ -478,6 +543,7 @@ def main(argv: list[str] | None = None) -> int:
 
     deterministic_cpu()
     from woa_jax.experiment import machine_info
+    from woa_jax.rundir import atomic_write_json
 
     if args.quick:
         args.nets = "64" if args.nets == "table3" else args.nets
@@ -505,8 +571,13 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     load0 = os.getloadavg()
     runs, curves = [], {}
+    partial = out_path.with_suffix(".partial.json")
     for v in variants:
-        r, c = train_variant(v, args, budgets, seeds, hp_names)
+        def save_partial(rs: list[dict], done: list[dict] = list(runs)) -> None:
+            # nothing lost on a crash: the greedy figures so far, rewritten after each budget
+            atomic_write_json(partial, {"runs": done + rs})
+
+        r, c = train_variant(v, args, budgets, seeds, hp_names, save_partial)
         runs += r
         curves.update(c)
     if args.sb3:
@@ -520,6 +591,7 @@ def main(argv: list[str] | None = None) -> int:
                        "load_avg_start": load0, "load_avg_end": os.getloadavg(),
                        "wall_s": round(time.perf_counter() - t0, 1)}}
     write_outputs(out, out_path)
+    partial.unlink(missing_ok=True)
     return 0
 
 

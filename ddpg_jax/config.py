@@ -116,6 +116,11 @@ class DDPGConfig:
     explore_steps: int | None = None                # eps 1 -> 0 over these steps; None: 1
     stochastic_brake: float = 0.0                   # annealed: P(brake explored as below)
     brake_explore: tuple[float, float, float] = (1.0, 0.2, 0.1)  # its (theta, mu, sigma)
+    brake_burst_rate: float = 0.0                   # annealed: P(a brake burst starts) * eps
+    brake_burst_steps: int = 25                     # a burst's length (env steps)
+    brake_burst: tuple[float, float, float] = (1.0, 0.5, 0.2)  # its (theta, mu, sigma)
+    actor_preact_penalty: float = 0.0               # actor loss + c mean(pre-activation^2)
+    reward_scale: float = 1.0                       # rewards stored in the replay times this
     warmup_actions: str = "policy"                  # policy (+ noise) | uniform (as SB3)
     n_episodes: int | None = 100
     max_episode_steps: int | None = None            # expected env cap; checked if env has it
@@ -164,8 +169,20 @@ class DDPGConfig:
             bad("stochastic_brake", "a probability in [0, 1]")
         if self.stochastic_brake > 0.0 and self.noise != "annealed":
             bad("stochastic_brake", "0 unless noise='annealed'")
-        if len(self.brake_explore) != 3:
-            bad("brake_explore", "three values (theta, mu, sigma)")
+        for f in ("brake_explore", "brake_burst"):
+            if len(getattr(self, f)) != 3:
+                bad(f, "three values (theta, mu, sigma)")
+        if not 0.0 <= self.brake_burst_rate <= 1.0:
+            bad("brake_burst_rate", "a probability in [0, 1]")
+        if self.brake_burst_rate > 0.0 and self.noise != "annealed":
+            bad("brake_burst_rate", "0 unless noise='annealed'")
+        if int(self.brake_burst_steps) < 1:
+            bad("brake_burst_steps", "an integer >= 1")
+        if not self.reward_scale > 0.0:
+            bad("reward_scale", "a float > 0 (the replay's rewards are multiplied by it; the "
+                "recorded episode rewards are not)")
+        if not self.actor_preact_penalty >= 0.0:
+            bad("actor_preact_penalty", "a float >= 0")
         if self.final_init != "fan_in" and not (
                 isinstance(self.final_init, int | float) and self.final_init > 0.0):
             bad("final_init", "a float > 0 (half-width of the output layers' uniform init) "

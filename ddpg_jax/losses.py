@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from ddpg_jax.config import DDPGConfig
-from ddpg_jax.networks import Params, actor_apply, critic_apply
+from ddpg_jax.networks import Params, actor_apply, actor_preact, apply_heads, critic_apply
 from ddpg_jax.replay import Batch
 
 
@@ -32,6 +32,17 @@ def critic_loss(critic: Params, batch: Batch, y: jax.Array, weights: jax.Array) 
 
 def actor_loss(actor: Params, critic: Params, batch: Batch, weights: jax.Array,
                config: DDPGConfig) -> jax.Array:
-    """Eq. 13 as a loss: -1/b sum_i Q(s_i, mu(s_i)); its gradient is the DPG of Eq. 13."""
-    q = critic_apply(critic, batch.obs, actor_apply(actor, batch.obs, config))
-    return -jnp.sum(weights * q)
+    """Eq. 13 as a loss: -1/b sum_i Q(s_i, mu(s_i)); its gradient is the DPG of Eq. 13.
+
+    With ``config.actor_preact_penalty`` c > 0 (not in the paper), plus c times the mean
+    square of the squashed heads' pre-activations, which keeps tanh/sigmoid heads out of
+    saturation, where the DPG through them vanishes.
+    """
+    if config.actor_preact_penalty == 0.0:
+        q = critic_apply(critic, batch.obs, actor_apply(actor, batch.obs, config))
+        return -jnp.sum(weights * q)
+    z = actor_preact(actor, batch.obs, config)
+    q = critic_apply(critic, batch.obs, apply_heads(z, config.actor_heads))
+    squashed = jnp.asarray([h != "linear" for h in config.actor_heads], jnp.float32)
+    pen = jnp.sum(squashed * z * z, axis=-1) / jnp.maximum(jnp.sum(squashed), 1.0)
+    return jnp.sum(weights * (config.actor_preact_penalty * pen - q))

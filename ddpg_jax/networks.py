@@ -52,7 +52,7 @@ def init_critic(key: jax.Array, obs_dim: int, config: DDPGConfig) -> Params:
             "out": _dense(k3, h1, 1, _final_scale(config))}
 
 
-def _heads(x: jax.Array, heads: tuple[str, ...]) -> jax.Array:
+def apply_heads(x: jax.Array, heads: tuple[str, ...]) -> jax.Array:
     """Per-dimension output activations (tanh / sigmoid / linear)."""
     cols = []
     for i, h in enumerate(heads):
@@ -61,12 +61,17 @@ def _heads(x: jax.Array, heads: tuple[str, ...]) -> jax.Array:
     return jnp.stack(cols, axis=-1)
 
 
-def actor_apply(params: Params, obs: jax.Array, config: DDPGConfig) -> jax.Array:
-    """mu(s | theta): obs [..., D] -> action [..., A]."""
+def actor_preact(params: Params, obs: jax.Array, config: DDPGConfig) -> jax.Array:
+    """The actor's output layer before its heads: obs [..., D] -> [..., A]."""
     x = obs
     for i in range(len(config.actor_hidden)):
         x = jax.nn.relu(x @ params[f"h{i}"]["w"] + params[f"h{i}"]["b"])
-    return _heads(x @ params["out"]["w"] + params["out"]["b"], config.actor_heads)
+    return x @ params["out"]["w"] + params["out"]["b"]
+
+
+def actor_apply(params: Params, obs: jax.Array, config: DDPGConfig) -> jax.Array:
+    """mu(s | theta): obs [..., D] -> action [..., A]."""
+    return apply_heads(actor_preact(params, obs, config), config.actor_heads)
 
 
 def critic_apply(params: Params, obs: jax.Array, action: jax.Array) -> jax.Array:

@@ -13,6 +13,12 @@ from 1 to 0 over ``DDPGConfig.explore_steps`` env steps of the whale (None: eps 
   steps). With theta = 1 and eps = 1 the actor's accel and brake are replaced by mu + sigma N.
   Its "stochastic brake" (commented out there): with probability ``stochastic_brake`` per
   step the brake uses (theta, mu, sigma) = ``brake_explore`` (there 0.1 and (1, 0.2, 0.1)).
+  Brake bursts (``brake_burst_rate``; not in the reference code): a single-step brake
+  barely slows the car (0.2 brake for 0.02 s), so the critic never sees what braking does
+  and the actor learns to arrive at corners too fast. With probability ``brake_burst_rate *
+  eps`` per step a burst starts; for ``brake_burst_steps`` steps the brake is explored with
+  (theta, mu, sigma) = ``brake_burst`` (default (1, 0.5, 0.2): about half brake for 0.5 s).
+  The burst's countdown is the carried noise state's brake entry.
 - ``"none"``: the greedy actor.
 
 At eps = 0 every kind is the greedy policy, so a schedule that reaches 0 trains towards the
@@ -31,7 +37,10 @@ NOISE_KINDS = ("ou", "annealed", "none")
 
 
 def ou_reset(config: DDPGConfig) -> jax.Array:
-    """Initial OU state x_0 = mu (Algorithm 1, line 6: a fresh process per episode)."""
+    """Initial noise state: OU x_0 = mu (Algorithm 1, line 6: a fresh process per episode);
+    with brake bursts, no burst running (the state's brake entry is the countdown)."""
+    if config.noise == "annealed" and config.brake_burst_rate > 0.0:
+        return jnp.zeros(config.action_dim, jnp.float32)
     return jnp.asarray(config.ou_mu, jnp.float32)
 
 
@@ -72,6 +81,24 @@ def annealed_noise(key: jax.Array, a: jax.Array, eps: jax.Array, config: DDPGCon
     k_n, k_b = jax.random.split(key)
     theta, mu, sigma = _annealed_params(k_b, config)
     return eps * (theta * (mu - a) + sigma * jax.random.normal(k_n, a.shape, jnp.float32))
+
+
+def brake_bursts(key: jax.Array, a: jax.Array, n: jax.Array, state: jax.Array, eps: jax.Array,
+                 config: DDPGConfig) -> tuple[jax.Array, jax.Array]:
+    """Replace the brake entry of annealed noise ``n`` inside a burst; advance the countdown.
+
+    Returns (noise, new state); state[brake] is the steps left in the running burst.
+    """
+    b = config.action_dim - 1  # the brake is the last action dimension
+    k_start, k_n = jax.random.split(key)
+    left = state[b]
+    start = (left <= 0.0) & (jax.random.uniform(k_start) < config.brake_burst_rate * eps)
+    left = jnp.where(start, jnp.float32(config.brake_burst_steps), left)
+    bt, bm, bs = (jnp.float32(v) for v in config.brake_burst)
+    burst = eps * (bt * (bm - a[b]) + bs * jax.random.normal(k_n, (), jnp.float32))
+    on = left > 0.0
+    n = n.at[b].set(jnp.where(on, burst, n[b]))
+    return n, state.at[b].set(jnp.where(on, left - 1.0, left))
 
 
 def behaviour_mean(a: jax.Array, eps: jax.Array, config: DDPGConfig) -> jax.Array:

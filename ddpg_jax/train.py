@@ -19,7 +19,7 @@ from ddpg_jax.config import DDPGConfig, HParams, bucket_of, check_hparams
 from ddpg_jax.env_api import BatchEnv
 from ddpg_jax.learner import Learner, all_finite, ddpg_update, learner_init
 from ddpg_jax.networks import Params, actor_apply
-from ddpg_jax.noise import annealed_noise, explore_scale, ou_reset, ou_step
+from ddpg_jax.noise import annealed_noise, brake_bursts, explore_scale, ou_reset, ou_step
 from ddpg_jax.replay import Buffer, buffer_add, buffer_init, buffer_sample
 
 STATUS_NAMES = ("ok", "diverged")
@@ -101,7 +101,11 @@ def explore_action(actor: Params, obs: jax.Array, noise: jax.Array, key: jax.Arr
         else:
             a = a + explore_scale(steps, config) * noise
     elif config.noise == "annealed":
-        a = a + annealed_noise(key, a, explore_scale(steps, config), config)
+        eps = explore_scale(steps, config)
+        n = annealed_noise(key, a, eps, config)
+        if config.brake_burst_rate > 0.0:
+            n, noise = brake_bursts(jax.random.fold_in(key, 2), a, n, noise, eps, config)
+        a = a + n
     a = jnp.clip(a, low, high)
     if config.warmup_actions == "uniform":
         u = jax.random.uniform(jax.random.fold_in(key, 1), a.shape, jnp.float32, low, high)
@@ -191,7 +195,9 @@ class Trainer:
         obs, env_state, r, term, trunc, info = self.benv.step(k_env, st.env_state, a,
                                                               env_params)
         r = jnp.asarray(r, jnp.float32)
-        buf = jax.vmap(buffer_add)(st.buffer, st.obs, a, r, info["terminal_obs"], term, active)
+        r_learn = r if cfg.reward_scale == 1.0 else r * jnp.float32(cfg.reward_scale)
+        buf = jax.vmap(buffer_add)(st.buffer, st.obs, a, r_learn, info["terminal_obs"], term,
+                                   active)
         learn = active & (buf.size >= need)
 
         def update(args: tuple, n: int | None = None) -> tuple:

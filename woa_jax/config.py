@@ -70,6 +70,10 @@ class ExperimentConfig:
     noise: str = "annealed"
     explore_steps: int = 100_000  # eps 1 -> 0 over these env steps per whale; 0 = never
     stochastic_brake: float = 0.0
+    steer_theta: float = -1.0  # -1 = the noise's own (annealed/torcs 0.6, lillicrap 0.15)
+    brake_burst_rate: float = 0.0
+    reward_scale: float = 1.0
+    actor_preact_penalty: float = 0.0
     warmup_actions: str = "policy"
     final_init: str = "3e-3"  # output-layer init half-width (Table 3), or fan_in
     buffer_size: int = 100_000
@@ -145,6 +149,17 @@ HELP = {
     "validated; 0 = eps stays 1 (validation then runs the actor plus the noise's mean)",
     "stochastic_brake": "annealed noise: probability per step that the brake is explored "
     "around 0.2 (theta 1, sigma 0.1) instead (the reference code's option, 0.1 there)",
+    "steer_theta": "override the noise's theta on the steer; with annealed noise 0 adds "
+    "eps sigma N to the actor's steer instead of pulling it towards 0 (the reference "
+    "code's 0.6 caps the mean steer at 0.4 at eps 1, a turning radius of ~18 m, wider than "
+    "Aalborg's first corner); -1 = the noise's own",
+    "brake_burst_rate": "annealed noise: probability per step (times eps) that a brake burst "
+    "starts: 25 steps of the brake explored around 0.5 (theta 1, sigma 0.2); not in the "
+    "paper or its reference code (ddpg_jax.noise); 0 = off",
+    "reward_scale": "the replay's rewards are multiplied by this for learning (the fitness "
+    "and every reported reward stay Eq. 15's); 1 = the paper",
+    "actor_preact_penalty": "c > 0 adds c times the mean square of the actor's tanh/sigmoid "
+    "pre-activations to its loss (keeps the heads out of saturation); 0 = the paper",
     "warmup_actions": "actions during the replay warm-up: policy (actor + noise) | uniform "
     "(uniform in the action box, as SB3's learning_starts)",
     "final_init": "output layers' init U[-x, x] (Table 3: 3e-3) or fan_in (1/sqrt(fan in), "
@@ -376,6 +391,20 @@ def validate(cfg: ExperimentConfig) -> None:
     if cfg.stochastic_brake > 0 and cfg.noise != "annealed":
         raise ConfigError("option 'stochastic_brake': only with noise annealed; allowed: 0 "
                           f"with noise {cfg.noise}")
+    if cfg.steer_theta != -1.0 and not cfg.steer_theta >= 0.0:
+        raise ConfigError(f"option 'steer_theta': a number >= 0, or -1 (the noise's own), got "
+                          f"{cfg.steer_theta}")
+    if not 0.0 <= cfg.brake_burst_rate <= 1.0:
+        raise ConfigError("option 'brake_burst_rate': a probability in [0, 1], got "
+                          f"{cfg.brake_burst_rate}")
+    if cfg.brake_burst_rate > 0 and cfg.noise != "annealed":
+        raise ConfigError("option 'brake_burst_rate': only with noise annealed; allowed: 0 "
+                          f"with noise {cfg.noise}")
+    if not cfg.reward_scale > 0:
+        raise ConfigError(f"option 'reward_scale': a number > 0, got {cfg.reward_scale}")
+    if not cfg.actor_preact_penalty >= 0:
+        raise ConfigError("option 'actor_preact_penalty': a number >= 0, got "
+                          f"{cfg.actor_preact_penalty}")
     if cfg.random_start and cfg.backend != "jaxsim":
         raise ConfigError("option 'random_start': only with backend jaxsim; allowed: false "
                           f"with backend {cfg.backend}")

@@ -153,7 +153,11 @@ def ddpg_config(cfg: ExperimentConfig, max_batch: int):
                  noise={"annealed": "annealed", "none": "none"}.get(cfg.noise, "ou"),
                  explore_steps=cfg.explore_steps or None,
                  stochastic_brake=cfg.stochastic_brake, warmup_actions=cfg.warmup_actions,
+                 brake_burst_rate=cfg.brake_burst_rate, reward_scale=cfg.reward_scale,
+                 actor_preact_penalty=cfg.actor_preact_penalty,
                  final_init=cfgmod.final_init_value(cfg.final_init))
+    if cfg.steer_theta >= 0:
+        noise["ou_theta"] = (float(cfg.steer_theta), *noise["ou_theta"][1:])
     group = lane_group(cfg)
     buckets = (ddpg_jax.batch_ladder(int(max_batch), cfg.batch_bucket_step)
                if group == 1 and cfg.batch_bucket_step > 0 else None)

@@ -1,0 +1,111 @@
+"""Braking remedies (named options, off by default): brake bursts and the pre-activation
+penalty on the actor's squashed heads."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ddpg_jax import OU_TORCS, DDPGConfig
+from ddpg_jax.losses import actor_loss, batch_mask
+from ddpg_jax.networks import actor_preact, init_actor, init_critic
+from ddpg_jax.noise import ou_reset
+from ddpg_jax.replay import Batch
+from ddpg_jax.train import explore_action
+
+SMALL = dict(actor_hidden=(16, 16), critic_hidden=(16, 16), n_episodes=1)
+BURSTS = DDPGConfig(**SMALL, **OU_TORCS, noise="annealed", explore_steps=10_000,
+                    brake_burst_rate=0.02, brake_burst_steps=10)
+
+
+def _brakes(cfg: DDPGConfig, steps: int, n: int = 6_000) -> np.ndarray:
+    """The behaviour's brake over n consecutive env steps at a fixed schedule position."""
+    actor = init_actor(jax.random.PRNGKey(1), 29, cfg)
+    # an actor that never brakes (as trained actors end up), so a brake > 0 is exploration
+    actor = {**actor, "out": {**actor["out"], "b": actor["out"]["b"].at[2].set(-20.0)}}
+    obs = jnp.zeros(29)
+
+    def body(state, k):
+        a, state = explore_action(actor, obs, state, k, cfg, steps)
+        return state, a[2]
+
+    _, b = jax.lax.scan(body, ou_reset(cfg), jax.random.split(jax.random.PRNGKey(5), n))
+    return np.asarray(b)
+
+
+def _runs(on: np.ndarray) -> list[int]:
+    """Lengths of the runs of True."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
+    return list(edges[1::2] - edges[::2])
+
+
+def test_bursts_last_their_length_start_at_their_rate_and_brake_around_mu():
+    b = _brakes(BURSTS, 0)
+    on = b > 0.1  # outside bursts the brake is -0.1 + 0.05 N, clipped: > 0.1 has P 3e-5
+    runs = _runs(on)
+    # a burst is 10 steps at N(0.5, 0.2) clipped: nearly always > 0.1 throughout
+    assert np.median(runs) == 10 and max(runs) <= 20, runs[:20]
+    # a new burst starts with P 0.02 per step outside one: share 0.2 / 1.2 of the steps
+    assert abs(on.mean() - 0.2 / 1.2) < 0.03, on.mean()
+    assert abs(b[on].mean() - 0.5) < 0.03, b[on].mean()
+    assert (_brakes(BURSTS.replace(brake_burst_rate=0.0), 0) > 0.1).mean() < 0.002
+
+
+def test_bursts_anneal_with_eps_and_stop_at_eps_zero():
+    half = (_brakes(BURSTS, 5_000) > 0.1).mean()  # eps 0.5: rate 0.01, brake eps-scaled
+    assert 0.03 < half < 0.12, half
+    greedy = _brakes(BURSTS.replace(brake_burst_rate=0.0, noise="none"), 10_000)
+    np.testing.assert_array_equal(_brakes(BURSTS, 10_000), greedy)
+
+
+def test_preact_penalty_adds_the_mean_square_of_squashed_pre_activations():
+    cfg = DDPGConfig(**SMALL, final_init=2.0)
+    actor = init_actor(jax.random.PRNGKey(0), 29, cfg)
+    critic = init_critic(jax.random.PRNGKey(1), 29, cfg)
+    obs = jax.random.normal(jax.random.PRNGKey(2), (8, 29))
+    batch = Batch(obs, jnp.zeros((8, 3)), jnp.zeros(8), obs, jnp.zeros(8))
+    w = batch_mask(8, jnp.int32(6))
+    base = actor_loss(actor, critic, batch, w, cfg)
+    c = 0.3
+    got = actor_loss(actor, critic, batch, w, cfg.replace(actor_preact_penalty=c))
+    z = np.asarray(actor_preact(actor, obs, cfg))[:6]
+    np.testing.assert_allclose(got - base, c * np.mean(np.mean(z * z, axis=1)), rtol=1e-5)
+    # a saturated brake head: the penalty's gradient pulls its bias back towards 0
+    sat = {**actor, "out": {**actor["out"], "b": actor["out"]["b"].at[2].set(-12.0)}}
+    g0 = jax.grad(actor_loss)(sat, critic, batch, w, cfg)["out"]["b"][2]
+    g1 = jax.grad(actor_loss)(sat, critic, batch, w, cfg.replace(actor_preact_penalty=c))
+    assert abs(float(g0)) < 1e-3 and float(g1["out"]["b"][2]) < -1.0
+
+
+def test_bad_remedy_options_name_the_field():
+    with pytest.raises(ValueError, match="brake_burst_rate"):
+        DDPGConfig(**SMALL, noise="ou", brake_burst_rate=0.01)
+    with pytest.raises(ValueError, match="brake_burst_rate"):
+        DDPGConfig(**SMALL, noise="annealed", brake_burst_rate=1.5)
+    with pytest.raises(ValueError, match="brake_burst_steps"):
+        DDPGConfig(**SMALL, noise="annealed", brake_burst_steps=0)
+    with pytest.raises(ValueError, match="actor_preact_penalty"):
+        DDPGConfig(**SMALL, actor_preact_penalty=-1.0)
+
+
+def test_reward_scale_scales_the_replay_not_the_recorded_rewards():
+    import ddpg_jax
+    from ddpg_jax import HParams
+    from ddpg_jax.probe_envs import RandomLengthEnv
+
+    env = ddpg_jax.vmap_env(RandomLengthEnv(horizon=30, p_end=0.05))
+    cfg = DDPGConfig(**{**SMALL, "n_episodes": None}, buffer_capacity=256, max_batch_size=16,
+                     warmup_steps=200, total_steps=100, chunk_steps=100, noise="none")
+    hp = HParams.reference(2).replace(batch_size=jnp.array([16, 16], jnp.int32))
+    keys = jax.random.split(jax.random.PRNGKey(3), 2)
+    runs = []
+    for scale in (1.0, 0.01):
+        tr = ddpg_jax.make_train(cfg.replace(reward_scale=scale), env, env.default_params())
+        st = tr.run_chunk(tr.init(keys, hp))  # warm-up only: the same actions either way
+        runs.append((np.asarray(st.buffer.reward[:, :100]), tr.results(st)["total_reward"]))
+    (r1, tot1), (r2, tot2) = runs
+    assert np.abs(r1).max() > 0
+    np.testing.assert_allclose(r2, 0.01 * r1, rtol=1e-6)
+    np.testing.assert_array_equal(tot1, tot2)
+    with pytest.raises(ValueError, match="reward_scale"):
+        DDPGConfig(**SMALL, reward_scale=0.0)
