@@ -68,6 +68,17 @@ VARIANTS: dict[str, tuple[dict, dict, int]] = {
     "annealed_steer_free": (dict(noise="annealed", **{**TORCS_NOISE, "ou_theta": (0.0, 1.0,
                                                                                 1.0)}), {},
                             10_000),
+    # ... with the actor's pre-activation penalty (no saturated heads: no greedy standstill)
+    "steer_free_preact": (dict(noise="annealed", actor_preact_penalty=1.0,
+                               **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}), {}, 10_000),
+    # ... with the stochastic brake (p 0.1) but no penalty
+    "steer_free_brake": (dict(noise="annealed", stochastic_brake=0.1,
+                              **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}), {}, 10_000),
+    # ... with both the penalty and the stochastic brake
+    "steer_free_preact_brake": (dict(noise="annealed", actor_preact_penalty=1.0,
+                                     stochastic_brake=0.1,
+                                     **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}), {},
+                                10_000),
     # the annealed noise with brake bursts (ddpg_jax.noise; not in the reference code)
     "annealed_bursts": (dict(noise="annealed", brake_burst_rate=0.01, **TORCS_NOISE), {},
                         10_000),
@@ -80,7 +91,7 @@ VARIANTS: dict[str, tuple[dict, dict, int]] = {
     "annealed_bursts_preact": (dict(noise="annealed", brake_burst_rate=0.01,
                                     actor_preact_penalty=1.0, **TORCS_NOISE), {}, 10_000),
 }
-DEFAULT_VARIANTS = ("ou_torcs", "annealed", "ref_rules_brake_rs")
+DEFAULT_VARIANTS = ("ou_torcs", "annealed", "steer_free_preact_brake")
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -517,7 +528,6 @@ def merge(paths: list[str], out_path: Path) -> int:
                       "machine": d.get("machine")})
     out = {"benchmark": "learning", "runs": runs, "curves": curves, "parts": parts}
     write_outputs(out, out_path)
-    partial.unlink(missing_ok=True)
     return 0
 
 

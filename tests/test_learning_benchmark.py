@@ -1,0 +1,28 @@
+"""benchmarks.learning: a tiny run writes its runs, agents and figures; --merge combines."""
+
+import json
+
+from benchmarks import learning
+
+
+def test_tiny_run_then_merge(tmp_path):
+    out = tmp_path / "a.json"
+    assert learning.main(["--quick", "--variants", "steer_free_preact_brake", "--budgets",
+                          "1200", "--seeds", "1", "--save-agents", "--tag", "t",
+                          "--out", str(out)]) == 0
+    d = json.loads(out.read_text())
+    (r,) = d["runs"]
+    assert (r["variant"], r["hparams"], r["seed"], r["steps"]) == (
+        "steer_free_preact_brake", "reference", 0, 1200)
+    assert r["config"]["ou_theta"] == [0.0, 1.0, 1.0] and r["config"]["stochastic_brake"] == 0.1
+    for k in ("aalborg_greedy_distance_m", "aalborg_max_kmh", "aalborg_end_kmh",
+              "alpine_greedy_distance_m", "max_training_distance_m"):
+        assert isinstance(r[k], float), k
+    assert r["aalborg_max_kmh"] >= r["aalborg_end_kmh"] >= 0.0
+    assert (tmp_path / "a_steer_free_preact_brake_1200.agent.msgpack").stat().st_size > 1000
+    assert not (tmp_path / "a.partial.json").exists()  # removed once the whole run is written
+    merged = tmp_path / "m.json"
+    assert learning.main(["--merge", str(out), str(out), "--out", str(merged)]) == 0
+    m = json.loads(merged.read_text())
+    assert len(m["runs"]) == 2 and len(m["parts"]) == 2
+    assert (tmp_path / "m.md").read_text().count("steer_free_preact_brake") == 1
