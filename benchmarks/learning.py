@@ -582,11 +582,11 @@ def main(argv: list[str] | None = None) -> int:
     load0 = os.getloadavg()
     runs, curves = [], {}
     partial = out_path.with_suffix(".partial.json")
-    for v in variants:
-        def save_partial(rs: list[dict], done: list[dict] = list(runs)) -> None:
-            # nothing lost on a crash: the greedy figures so far, rewritten after each budget
-            atomic_write_json(partial, {"runs": done + rs})
+    def save_partial(rs: list[dict]) -> None:
+        # nothing lost on a crash: the finished variants' runs and this one's so far
+        atomic_write_json(partial, {"runs": runs + rs})
 
+    for v in variants:
         r, c = train_variant(v, args, budgets, seeds, hp_names, save_partial)
         runs += r
         curves.update(c)
