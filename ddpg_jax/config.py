@@ -96,6 +96,11 @@ class DDPGConfig:
     (a ``lax.switch`` on an unbatched index, so needs ``lane_group=1``). The whale's samples
     are the first ``bucket`` of the same ``max_batch_size`` draws and the loss is still the
     mean over exactly its own ``b``; only the reduction's rounding differs from None.
+
+    Learning remedies, all off by default (the paper's DDPG): ``brake_burst_*`` (annealed
+    noise: bursts of brake exploration, ``ddpg_jax.noise``), ``actor_preact_penalty``
+    (``ddpg_jax.losses.actor_loss``) and ``reward_scale`` (rewards stored in the replay are
+    multiplied by it; the recorded episode rewards, the fitness, are not).
     """
 
     actor_hidden: tuple[int, ...] = (300, 300)      # Table 3
