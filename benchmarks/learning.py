@@ -522,6 +522,10 @@ def merge(paths: list[str], out_path: Path) -> int:
     for p in paths:
         d = json.loads(Path(p).read_text())
         runs += d["runs"]
+        if "parts" in d:  # an earlier merge: keep its parts and curve names
+            curves.update(d.get("curves", {}))
+            parts += d["parts"]
+            continue
         curves.update({f"{d['runs'][0].get('tag', '')}:{k}" if d["runs"] else k: v
                        for k, v in d.get("curves", {}).items()})
         parts.append({"file": Path(p).name, "command": d.get("command"),

@@ -26,3 +26,9 @@ def test_tiny_run_then_merge(tmp_path):
     m = json.loads(merged.read_text())
     assert len(m["runs"]) == 2 and len(m["parts"]) == 2
     assert (tmp_path / "m.md").read_text().count("steer_free_preact_brake") == 1
+    # merging a merged file keeps its parts and its curve names
+    again = tmp_path / "m2.json"
+    assert learning.main(["--merge", str(merged), str(out), "--out", str(again)]) == 0
+    m2 = json.loads(again.read_text())
+    assert len(m2["runs"]) == 3 and len(m2["parts"]) == 3
+    assert set(m["curves"]) <= set(m2["curves"])
