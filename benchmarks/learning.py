@@ -457,29 +457,46 @@ def sb3_peer(steps: int, seeds: list[int], args: argparse.Namespace) -> list[dic
 
 
 def plot(curves: dict, path: Path) -> None:
-    """Distance per training episode vs env steps, one line per whale."""
+    """Distance per training episode vs env steps: one panel per run (tag, variant and
+    hyperparameters), one colour per seed, the running mean of 10 episodes as a line."""
+    import math
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    fig, ax = plt.subplots(figsize=(10, 5.5))
+    groups: dict[str, dict] = {}
     for name, c in curves.items():
-        x, y = np.asarray(c["steps"], float), np.asarray(c["distance_m"], float)
-        if not x.size:
-            continue
-        pts = ax.scatter(x, y, s=3, alpha=0.35)
-        k = min(10, len(y))
-        ax.plot(x[k - 1:], np.convolve(y, np.ones(k) / k, "valid"), lw=1.0,
-                color=pts.get_facecolor()[0], label=f"{name} (mean of {k})")
-    ax.axhline(lap_m("aalborg"), color="k", ls="--", lw=0.8, label="one lap of Aalborg")
-    ax.set_xlabel("env steps of the whale")
-    ax.set_ylabel("distance in the training episode (m)")
-    ax.set_title("DDPG on Aalborg: distance per training episode (dots) and its running mean")
-    ax.legend(fontsize=6, ncol=2)
+        group, _, seed = name.rpartition("/")
+        groups.setdefault(group or name, {})[seed] = c
+    cols = min(4, max(1, len(groups)))
+    rows = math.ceil(len(groups) / cols) or 1
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 2.8 * rows), squeeze=False,
+                             sharey=True)
+    lap = lap_m("aalborg")
+    for ax, (group, seeds) in zip(axes.flat, groups.items(), strict=False):
+        for seed, c in seeds.items():
+            x, y = np.asarray(c["steps"], float), np.asarray(c["distance_m"], float)
+            if not x.size:
+                continue
+            pts = ax.scatter(x, y, s=2, alpha=0.3)
+            k = min(10, len(y))
+            ax.plot(x[k - 1:], np.convolve(y, np.ones(k) / k, "valid"), lw=1.0,
+                    color=pts.get_facecolor()[0], label=f"seed {seed}")
+        ax.axhline(lap, color="k", ls="--", lw=0.7)
+        ax.set_title(group, fontsize=7)
+        ax.tick_params(labelsize=6)
+        ax.legend(fontsize=5, loc="upper left")
+    for ax in list(axes.flat)[len(groups):]:
+        ax.set_visible(False)
+    fig.supxlabel("env steps of the whale", fontsize=8)
+    fig.supylabel("distance in the training episode (m)", fontsize=8)
+    fig.suptitle("DDPG on Aalborg: distance per training episode (dots), running mean of 10 "
+                 f"(lines); dashed: one lap ({lap:,.0f} m)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
