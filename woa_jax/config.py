@@ -385,21 +385,16 @@ def validate(cfg: ExperimentConfig) -> None:
     _choice("episode_rules", cfg.episode_rules, EPISODE_RULES)
     _positive(cfg, ("no_progress_steps",), -1)
     final_init_value(cfg.final_init)
-    if not 0.0 <= cfg.stochastic_brake <= 1.0:
-        raise ConfigError("option 'stochastic_brake': a probability in [0, 1], got "
-                          f"{cfg.stochastic_brake}")
-    if cfg.stochastic_brake > 0 and cfg.noise != "annealed":
-        raise ConfigError("option 'stochastic_brake': only with noise annealed; allowed: 0 "
-                          f"with noise {cfg.noise}")
+    for name in ("stochastic_brake", "brake_burst_rate"):  # annealed-noise probabilities
+        p = getattr(cfg, name)
+        if not 0.0 <= p <= 1.0:
+            raise ConfigError(f"option {name!r}: a probability in [0, 1], got {p}")
+        if p > 0 and cfg.noise != "annealed":
+            raise ConfigError(f"option {name!r}: only with noise annealed; allowed: 0 "
+                              f"with noise {cfg.noise}")
     if cfg.steer_theta != -1.0 and not cfg.steer_theta >= 0.0:
         raise ConfigError(f"option 'steer_theta': a number >= 0, or -1 (the noise's own), got "
                           f"{cfg.steer_theta}")
-    if not 0.0 <= cfg.brake_burst_rate <= 1.0:
-        raise ConfigError("option 'brake_burst_rate': a probability in [0, 1], got "
-                          f"{cfg.brake_burst_rate}")
-    if cfg.brake_burst_rate > 0 and cfg.noise != "annealed":
-        raise ConfigError("option 'brake_burst_rate': only with noise annealed; allowed: 0 "
-                          f"with noise {cfg.noise}")
     if not cfg.reward_scale > 0:
         raise ConfigError(f"option 'reward_scale': a number > 0, got {cfg.reward_scale}")
     if not cfg.actor_preact_penalty >= 0:
