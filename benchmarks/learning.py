@@ -79,6 +79,10 @@ VARIANTS: dict[str, tuple[dict, dict, int]] = {
                                      stochastic_brake=0.1,
                                      **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}), {},
                                 10_000),
+    # ... with TD3's target policy smoothing (0.2 x half-range, clip 0.5; ddpg_jax.losses)
+    "sfpb_smooth": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
+                         target_noise=0.2, **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}),
+                    {}, 10_000),
     # the annealed noise with brake bursts (ddpg_jax.noise; not in the reference code)
     "annealed_bursts": (dict(noise="annealed", brake_burst_rate=0.01, **TORCS_NOISE), {},
                         10_000),
@@ -131,6 +135,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="override the replay's reward scale (learning only)")
     ap.add_argument("--preact-penalty", type=float, default=None,
                     help="override the actor's pre-activation penalty")
+    ap.add_argument("--target-noise", type=float, default=None,
+                    help="override TD3's target policy smoothing (x half-range; 0 = off)")
     for name_ in ("theta", "mu", "sigma"):
         ap.add_argument(f"--ou-{name_}", default=None,
                         help=f"override the noise's {name_} (steer,accel,brake)")
@@ -288,7 +294,8 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
     for field, v in (("brake_burst_rate", args.brake_burst_rate),
                      ("brake_burst_steps", args.brake_burst_steps),
                      ("actor_preact_penalty", args.preact_penalty),
-                     ("reward_scale", args.reward_scale)):
+                     ("reward_scale", args.reward_scale),
+                     ("target_noise", args.target_noise)):
         if v is not None:
             ddpg_kw[field] = v
     if args.brake_burst:

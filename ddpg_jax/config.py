@@ -99,8 +99,10 @@ class DDPGConfig:
 
     Learning remedies, all off by default (the paper's DDPG): ``brake_burst_*`` (annealed
     noise: bursts of brake exploration, ``ddpg_jax.noise``), ``actor_preact_penalty``
-    (``ddpg_jax.losses.actor_loss``) and ``reward_scale`` (rewards stored in the replay are
-    multiplied by it; the recorded episode rewards, the fitness, are not).
+    (``ddpg_jax.losses.actor_loss``), ``reward_scale`` (rewards stored in the replay are
+    multiplied by it; the recorded episode rewards, the fitness, are not) and
+    ``target_noise``/``target_noise_clip`` (TD3's target policy smoothing,
+    ``ddpg_jax.losses.td_target``).
     """
 
     actor_hidden: tuple[int, ...] = (300, 300)      # Table 3
@@ -126,6 +128,8 @@ class DDPGConfig:
     brake_burst: tuple[float, float, float] = (1.0, 0.5, 0.2)  # its (theta, mu, sigma)
     actor_preact_penalty: float = 0.0               # actor loss + c mean(pre-activation^2)
     reward_scale: float = 1.0                       # rewards stored in the replay times this
+    target_noise: float = 0.0                       # TD3 target smoothing (x half-range)
+    target_noise_clip: float = 0.5                  # its clip (x half-range)
     warmup_actions: str = "policy"                  # policy (+ noise) | uniform (as SB3)
     n_episodes: int | None = 100
     max_episode_steps: int | None = None            # expected env cap; checked if env has it
@@ -188,6 +192,10 @@ class DDPGConfig:
                 "recorded episode rewards are not)")
         if not self.actor_preact_penalty >= 0.0:
             bad("actor_preact_penalty", "a float >= 0")
+        if not self.target_noise >= 0.0:
+            bad("target_noise", "a float >= 0 (0: no target smoothing, the paper's DDPG)")
+        if not self.target_noise_clip > 0.0:
+            bad("target_noise_clip", "a float > 0")
         if self.final_init != "fan_in" and not (
                 isinstance(self.final_init, int | float) and self.final_init > 0.0):
             bad("final_init", "a float > 0 (half-width of the output layers' uniform init) "

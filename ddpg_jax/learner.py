@@ -53,7 +53,7 @@ def soft_update(target: Params, online: Params, tau: jax.Array) -> Params:
 
 
 def ddpg_update(learner: Learner, batch: Batch, gamma: jax.Array, tau: jax.Array,
-                batch_size: jax.Array, config: DDPGConfig
+                batch_size: jax.Array, config: DDPGConfig, key: jax.Array | None = None
                 ) -> tuple[Learner, jax.Array, jax.Array]:
     """One DDPG update: critic (Eq. 10-11), actor (Eq. 13), soft targets (Eq. 12, 14).
 
@@ -62,12 +62,13 @@ def ddpg_update(learner: Learner, batch: Batch, gamma: jax.Array, tau: jax.Array
       batch: a padded minibatch of ``config.max_batch_size`` transitions.
       gamma, tau, batch_size: the whale's hyperparameters (scalars, data).
       config: static config.
+      key: randomness of the update (only ``config.target_noise`` uses it).
     Returns:
       (new learner, critic loss, actor loss).
     """
     opt = make_optimizer()
     w = batch_mask(batch.reward.shape[0], batch_size)
-    y = td_target(learner.target_actor, learner.target_critic, batch, gamma, config)
+    y = td_target(learner.target_actor, learner.target_critic, batch, gamma, config, key)
     c_loss, c_grad = jax.value_and_grad(critic_loss)(learner.critic, batch, y, w)
     c_upd, c_opt = opt.update(c_grad, learner.critic_opt, learner.critic)
     critic = optax.apply_updates(learner.critic, c_upd)

@@ -16,11 +16,29 @@ def batch_mask(max_batch: int, batch_size: jax.Array) -> jax.Array:
     return (jnp.arange(max_batch) < b).astype(jnp.float32) / b.astype(jnp.float32)
 
 
+def target_action(target_actor: Params, next_obs: jax.Array, config: DDPGConfig,
+                  key: jax.Array | None = None) -> jax.Array:
+    """mu'(s'), or with ``config.target_noise`` s > 0 TD3's target policy smoothing
+    (Fujimoto et al. 2018, not in the paper): mu'(s') + clip(s N(0, 1), -c, c) h, clipped to
+    the action bounds, h each action's half-range, c ``config.target_noise_clip``."""
+    a_next = actor_apply(target_actor, next_obs, config)
+    if config.target_noise == 0.0:
+        return a_next
+    if key is None:
+        raise ValueError("target_action: target_noise > 0 needs a key")
+    low = jnp.asarray(config.action_low, jnp.float32)
+    high = jnp.asarray(config.action_high, jnp.float32)
+    eps = config.target_noise * jax.random.normal(key, a_next.shape, a_next.dtype)
+    eps = jnp.clip(eps, -config.target_noise_clip, config.target_noise_clip)
+    return jnp.clip(a_next + eps * 0.5 * (high - low), low, high)
+
+
 def td_target(target_actor: Params, target_critic: Params, batch: Batch, gamma: jax.Array,
-              config: DDPGConfig) -> jax.Array:
-    """Eq. 11: y = r + gamma (1 - terminated) Q'(s', mu'(s')); truncation bootstraps."""
-    q_next = critic_apply(target_critic, batch.next_obs,
-                          actor_apply(target_actor, batch.next_obs, config))
+              config: DDPGConfig, key: jax.Array | None = None) -> jax.Array:
+    """Eq. 11: y = r + gamma (1 - terminated) Q'(s', a') with a' = ``target_action``
+    (mu'(s') unless target smoothing is on); truncation bootstraps."""
+    a_next = target_action(target_actor, batch.next_obs, config, key)
+    q_next = critic_apply(target_critic, batch.next_obs, a_next)
     return batch.reward + gamma * (1.0 - batch.terminated) * q_next
 
 

@@ -175,13 +175,16 @@ def test_learning_remedy_options_reach_the_ddpg_config():
     assert base.ou_theta == (0.6, 1.0, 1.0)  # the reference code's, annealed
     assert (base.actor_preact_penalty, base.brake_burst_rate, base.reward_scale) == (0, 0, 1)
     cfg = C.resolve("smoke", {"steer_theta": 0.0, "actor_preact_penalty": 1.0,
-                              "brake_burst_rate": 0.01, "reward_scale": 0.1})
+                              "brake_burst_rate": 0.01, "reward_scale": 0.1,
+                              "target_noise": 0.2})
     d = E.ddpg_config(cfg, 64)
+    assert (base.target_noise, d.target_noise) == (0.0, 0.2)
     assert d.ou_theta == (0.0, 1.0, 1.0) and d.ou_mu == base.ou_mu
     assert (d.actor_preact_penalty, d.brake_burst_rate, d.reward_scale) == (1.0, 0.01, 0.1)
     for bad, match in (({"steer_theta": -0.5}, "'steer_theta'"),
                        ({"reward_scale": 0.0}, "'reward_scale'"),
                        ({"actor_preact_penalty": -1.0}, "'actor_preact_penalty'"),
+                       ({"target_noise": -0.1}, "'target_noise'"),
                        ({"brake_burst_rate": 0.1, "noise": "torcs"}, "'brake_burst_rate'")):
         with pytest.raises(C.ConfigError, match=match):
             C.resolve("smoke", bad)

@@ -1,5 +1,5 @@
-"""Braking remedies (named options, off by default): brake bursts and the pre-activation
-penalty on the actor's squashed heads."""
+"""Learning remedies (named options, off by default): brake bursts, the pre-activation
+penalty on the actor's squashed heads and TD3's target policy smoothing."""
 
 import jax
 import jax.numpy as jnp
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ddpg_jax import OU_TORCS, DDPGConfig
-from ddpg_jax.losses import actor_loss, batch_mask
+from ddpg_jax.losses import actor_loss, batch_mask, target_action, td_target
 from ddpg_jax.networks import actor_preact, init_actor, init_critic
 from ddpg_jax.noise import ou_reset
 from ddpg_jax.replay import Batch
@@ -109,3 +109,40 @@ def test_reward_scale_scales_the_replay_not_the_recorded_rewards():
     np.testing.assert_array_equal(tot1, tot2)
     with pytest.raises(ValueError, match="reward_scale"):
         DDPGConfig(**SMALL, reward_scale=0.0)
+
+
+def test_target_smoothing_noise_is_scaled_clipped_and_inside_the_action_box():
+    cfg = DDPGConfig(**SMALL, target_noise=0.2)
+    actor = init_actor(jax.random.PRNGKey(1), 29, cfg)
+    obs = jax.random.normal(jax.random.PRNGKey(2), (20_000, 29))
+    plain = target_action(actor, obs, cfg.replace(target_noise=0.0))
+    np.testing.assert_array_equal(plain, target_action(actor, obs, cfg.replace(
+        target_noise=0.0), jax.random.PRNGKey(3)))  # off: the key is not used
+    a = np.asarray(target_action(actor, obs, cfg, jax.random.PRNGKey(3)))
+    d = a - np.asarray(plain)
+    lo, hi = np.asarray(cfg.action_low), np.asarray(cfg.action_high)
+    assert (a >= lo).all() and (a <= hi).all()
+    # steer's half-range is 1, the pedals' 0.5; the small init puts mu' mid-box for steer,
+    # so its noise is unclipped by the bounds: std 0.2 (a clipped normal at 2.5 sigma)
+    assert abs(d[:, 0].std() - 0.2) < 0.01, d[:, 0].std()
+    assert np.abs(d[:, 0]).max() <= 0.5 + 1e-6 and np.abs(d[:, 1:]).max() <= 0.25 + 1e-6
+    wide = np.asarray(target_action(actor, obs, cfg.replace(target_noise=10.0),
+                                    jax.random.PRNGKey(3))) - np.asarray(plain)
+    assert np.isclose(np.abs(wide[:, 0]).max(), 0.5, atol=1e-5)  # the clip holds
+    with pytest.raises(ValueError, match="needs a key"):
+        target_action(actor, obs, cfg)
+
+
+def test_target_smoothing_changes_the_td_target_only_when_on():
+    cfg = DDPGConfig(**SMALL, target_noise=0.2)
+    actor = init_actor(jax.random.PRNGKey(1), 29, cfg)
+    critic = init_critic(jax.random.PRNGKey(4), 29, cfg)
+    n = 64
+    k = jax.random.split(jax.random.PRNGKey(6), 3)
+    batch = Batch(jax.random.normal(k[0], (n, 29)), jnp.zeros((n, 3)), jnp.ones(n),
+                  jax.random.normal(k[1], (n, 29)), jnp.zeros(n))
+    off = td_target(actor, critic, batch, 0.99, cfg.replace(target_noise=0.0))
+    on = td_target(actor, critic, batch, 0.99, cfg, jax.random.PRNGKey(7))
+    assert not np.allclose(off, on)
+    np.testing.assert_array_equal(on, td_target(actor, critic, batch, 0.99, cfg,
+                                                jax.random.PRNGKey(7)))

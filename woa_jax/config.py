@@ -74,6 +74,7 @@ class ExperimentConfig:
     brake_burst_rate: float = 0.0
     reward_scale: float = 1.0
     actor_preact_penalty: float = 0.0
+    target_noise: float = 0.0
     warmup_actions: str = "policy"
     final_init: str = "3e-3"  # output-layer init half-width (Table 3), or fan_in
     buffer_size: int = 100_000
@@ -160,6 +161,9 @@ HELP = {
     "and every reported reward stay Eq. 15's); 1 = the paper",
     "actor_preact_penalty": "c > 0 adds c times the mean square of the actor's tanh/sigmoid "
     "pre-activations to its loss (keeps the heads out of saturation); 0 = the paper",
+    "target_noise": "TD3's target policy smoothing: the TD target's next action gets "
+    "N(0, s^2) noise (s times each action's half-range, clipped at 0.5 half-ranges); not in "
+    "the paper (Fujimoto et al. 2018); 0 = the paper's DDPG",
     "warmup_actions": "actions during the replay warm-up: policy (actor + noise) | uniform "
     "(uniform in the action box, as SB3's learning_starts)",
     "final_init": "output layers' init U[-x, x] (Table 3: 3e-3) or fan_in (1/sqrt(fan in), "
@@ -400,6 +404,8 @@ def validate(cfg: ExperimentConfig) -> None:
     if not cfg.actor_preact_penalty >= 0:
         raise ConfigError("option 'actor_preact_penalty': a number >= 0, got "
                           f"{cfg.actor_preact_penalty}")
+    if not cfg.target_noise >= 0:
+        raise ConfigError(f"option 'target_noise': a number >= 0, got {cfg.target_noise}")
     if cfg.random_start and cfg.backend != "jaxsim":
         raise ConfigError("option 'random_start': only with backend jaxsim; allowed: false "
                           f"with backend {cfg.backend}")

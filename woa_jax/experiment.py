@@ -154,7 +154,7 @@ def ddpg_config(cfg: ExperimentConfig, max_batch: int):
                  explore_steps=cfg.explore_steps or None,
                  stochastic_brake=cfg.stochastic_brake, warmup_actions=cfg.warmup_actions,
                  brake_burst_rate=cfg.brake_burst_rate, reward_scale=cfg.reward_scale,
-                 actor_preact_penalty=cfg.actor_preact_penalty,
+                 actor_preact_penalty=cfg.actor_preact_penalty, target_noise=cfg.target_noise,
                  final_init=cfgmod.final_init_value(cfg.final_init))
     if cfg.steer_theta >= 0:
         noise["ou_theta"] = (float(cfg.steer_theta), *noise["ou_theta"][1:])
