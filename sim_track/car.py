@@ -5,7 +5,8 @@ left in a gear shift; engine speed omega; the four wheel speeds. One step of ``d
 (semi-implicit Euler):
 
 - Gear: ``sim_track.gearbox.gear_for(3.6 u)``, the rule both backends use. A gear change
-  starts a shift of ``shift_time`` s during which the engine does not drive (TORCS's clutch).
+  starts a shift of ``shift_time`` s during which the engine does not drive (TORCS's clutch),
+  and, as in TORCS, the next gear request waits until that shift is over (``_shift``).
 - Engine: ``w_e = max(idle, u / r_rear * ratio)``; full-throttle torque
   ``T_max(w_e) = torque_gain * interp(w_e, torque_omega, torque)`` (the XML's curve),
   ``T = T_max * (a * (1 + k_b) - k_b)`` with engine braking
@@ -248,6 +249,24 @@ def _gear(gear: jax.Array, u: jax.Array, car: CarParams) -> jax.Array:
     return gearbox.gear_for(u * 3.6, xp=jnp)
 
 
+def _shift(st: CarState, u: jax.Array, car: CarParams, dt: jax.Array
+           ) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(gear, shift time left after the step, share of the step the engine drives).
+
+    TORCS (simuv2 ``SimGearboxUpdate``): a gear request is taken only once the clutch of
+    the last shift is released, and a shift cuts the drive for ``shift_time``. The request
+    is the shared rule's gear for the speed at the step start; a shift ending inside the
+    step lets the engine drive for the rest of it, or starts the next shift right there.
+    """
+    rem = st.shift  # s left of the current shift at the step start
+    want = _gear(st.gear, u, car)
+    starts = (rem < dt) & (want != st.gear)
+    gear = jnp.where(starts, want, st.gear)
+    shift = jnp.where(starts, car.shift_time - (dt - rem), jnp.maximum(rem - dt, 0.0))
+    drive = jnp.where(starts, 0.0, jnp.clip((dt - rem) / dt, 0.0, 1.0))
+    return gear, jnp.maximum(shift, 0.0), drive
+
+
 def full_torque(omega: jax.Array, car: CarParams) -> jax.Array:
     """Full-throttle engine torque (N m) at engine speed omega (rad/s): the XML's curve."""
     return car.torque_gain * jnp.interp(omega, car.torque_omega, car.torque)
@@ -264,8 +283,7 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     u, v = st.u, st.v
     u2 = u * u
 
-    gear = _gear(st.gear, u, car)
-    shift = jnp.where(gear != st.gear, car.shift_time, jnp.maximum(st.shift - dt, 0.0))
+    gear, shift, drive = _shift(st, u, car, dt)
     ratio = car.gear_ratios[gear - 1]
     eta = car.gear_eff[gear - 1]
     w_wheel = u / car.wheel_radius * ratio
@@ -279,7 +297,7 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     k_b = car.engine_brake * (w_e - car.idle) / (car.revs_max - car.idle)
     throttle = jnp.where(w_e < car.rev_limit, accel, 0.0)
     torque = t_max * (throttle * (1.0 + k_b) - k_b)
-    f_engine = jnp.where(shift > 0.0, 0.0, torque * ratio * eta / car.wheel_radius)
+    f_engine = drive * torque * ratio * eta / car.wheel_radius
 
     # grip: load-dependent limits (downforce, and the drive's own load transfer on the rear)
     f_grip = mu * (m * G + car.downforce * u2)

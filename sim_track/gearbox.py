@@ -9,7 +9,10 @@ The rule has no hysteresis. Under full throttle TORCS's car1-trb1 needs about 0.
 shift (its ``shift time``) without drive, loses about 0.7 km/h meanwhile and, near 140 km/h,
 falls back below the 4-5 threshold before it can accelerate through it: the gearbox hunts
 between 4th and 5th and the car stays at about 140 km/h (measured, see
-``benchmarks/sim_vs_torcs.py``). The JAX car models the shift time and shows the same.
+``benchmarks/sim_vs_torcs.py``). TORCS takes no new gear request until the clutch of the last
+shift is released (simuv2 ``SimGearboxUpdate``); the JAX car models both the shift time and
+that wait (``sim_track.car._shift``). Without the wait, a car at part throttle that crosses a
+threshold shifts back at once and can stay there for tens of seconds.
 """
 
 from __future__ import annotations

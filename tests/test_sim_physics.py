@@ -96,8 +96,17 @@ def test_gearbox_and_engine_speed():
     gear = np.asarray(tr.gear)
     u = np.asarray(tr.u)
     assert gear[0] == 1 and gear[-1] >= 5
-    # the shared rule: the gear for the speed at the start of each step
-    np.testing.assert_array_equal(gear[1:], gearbox.gear_for(3.6 * u[:-1]))
+    # the shared rule picks each new gear from the speed at the start of the step; as in
+    # TORCS, no new gear is taken while a shift is in progress (0.15 s, no drive)
+    want = gearbox.gear_for(3.6 * u[:-1])
+    changed = np.flatnonzero(gear[1:] != gear[:-1])
+    assert len(changed) >= 4
+    np.testing.assert_array_equal(gear[1:][changed], want[changed])
+    shift = np.asarray(tr.shift)
+    busy = shift[:-1] >= 0.02  # a shift still running through the whole next step
+    assert np.all(gear[1:][busy] == gear[:-1][busy])
+    free = ~busy & (np.arange(len(busy)) > 0)
+    np.testing.assert_array_equal(gear[1:][free], want[free])
     omega = np.asarray(tr.omega)
     assert omega.min() >= float(car.idle) - 1e-3
     assert omega.max() <= float(car.revs_max) + 1e-3
@@ -132,3 +141,26 @@ def test_actions_are_clipped_by_the_env():
 def test_unknown_car_constant_is_an_error():
     with pytest.raises(ValueError, match="wheelbase"):
         default_car(wheel_base=2.0)
+
+
+def test_a_shift_cuts_the_drive_for_exactly_its_time_and_defers_requests():
+    from sim_track.car import _shift
+
+    car = default_car()
+    dt = jnp.float32(0.02)
+    u_2nd = jnp.float32(60.0 / 3.6)  # the rule's gear: 2
+
+    def at(gear: int, rem: float, u=u_2nd):
+        st = _moving(car, float(u)).replace(gear=jnp.int32(gear), shift=jnp.float32(rem))
+        return [float(x) for x in _shift(st, u, car, dt)]
+
+    g, sh, drive = at(2, 0.0)  # in the rule's gear, no shift: full drive
+    assert (g, sh, drive) == (2, 0.0, 1.0)
+    g, sh, drive = at(1, 0.0)  # a request: the shift starts with the step
+    assert g == 2 and drive == 0.0 and np.isclose(sh, 0.13)
+    g, sh, drive = at(1, 0.05)  # a shift in progress: the request waits
+    assert g == 1 and drive == 0.0 and np.isclose(sh, 0.03)
+    g, sh, drive = at(2, 0.01)  # the shift ends mid-step: half a step of drive
+    assert g == 2 and np.isclose(drive, 0.5) and sh == 0.0
+    g, sh, drive = at(1, 0.01)  # ... or the next shift starts right there
+    assert g == 2 and drive == 0.0 and np.isclose(sh, 0.14)
