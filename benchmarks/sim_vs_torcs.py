@@ -6,7 +6,8 @@ Same inputs in both backends: a launch at full throttle from the grid (speed and
 0.5 s for 10 s), full braking from 100 and 200 km/h (stopping time and distance, speed
 trace), coasting in gear from 200 km/h (drag and engine braking), rpm in each gear at fixed
 speeds, and the project's scripted driver (``sim_track.scripted``) for a lap of Aalborg and
-of Alpine-1 (lap time, distance). Straight-line manoeuvres run on e-track-2's 600 m start
+of Alpine-1 (lap time, distance), and a trained agent of issue 16's benchmark driving
+Alpine-1 greedily (closed loop: mean and top speed, time at the shift thresholds). Straight-line manoeuvres run on e-track-2's 600 m start
 straight (TORCS; the JAX car on a flat straight, steer 0; TORCS steers to the axis); both
 gearboxes follow ``sim_track.gearbox``, except that TORCS reaches 200 km/h by shifting at
 8500 rpm (the speed rule's gearbox hunts at 140 km/h under full throttle, see there) and
@@ -281,6 +282,58 @@ def scripted_laps(quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     return out, traces
 
 
+AGENT = Path(__file__).parent / "results" / "agents" / (
+    "learning_nets64_steer_free_preact_brake_300k.agent.msgpack")
+
+
+def agent_closed_loop(quick: bool, agent_path: Path = AGENT, whale: int = 0
+                      ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """A trained agent (issue 16's benchmark) greedily from Alpine-1's start line in both
+    backends: its mean and top speed, and the steps spent within 1 km/h of a shift threshold
+    (where a car at part throttle can hunt between two gears)."""
+    import torcs_bridge
+    from ddpg_jax.checkpoint import load_agent
+    from ddpg_jax.networks import actor_apply
+
+    ag = load_agent(agent_path)
+    actor = jax.tree_util.tree_map(lambda x: jnp.asarray(x[whale]), ag.actor)
+    act = jax.jit(lambda o: actor_apply(actor, o, ag.config))
+    n = 1500 if quick else 3000
+    env = SimTrackEnv()
+    params = env.default_params("alpine-1", max_steps=n)
+    step = jax.jit(env.step)
+    obs, st = env.reset(jax.random.key(0), params)
+    jv = []
+    for k in range(n):
+        jv.append(float(obs[21]) * 300.0)
+        obs, st, r, term, trunc, info = step(jax.random.key(k), st, act(obs), params)
+        if bool(term | trunc):
+            break
+    tenv = torcs_bridge.TorcsEnv(track="alpine-1", max_steps=n)
+    try:
+        obs, _ = tenv.reset(seed=0)
+        tv = []
+        for _ in range(n):
+            tv.append(float(obs[21]) * 300.0)
+            obs, r, term, trunc, _ = tenv.step(np.asarray(act(jnp.asarray(obs, jnp.float32))))
+            if term or trunc:
+                break
+    finally:
+        tenv.close()
+    jv, tv = np.asarray(jv), np.asarray(tv)
+    tag = f"trained agent, alpine-1, {n} greedy steps"
+
+    def near(v: np.ndarray) -> float:
+        return float(np.mean(np.min(np.abs(v[:, None] - np.asarray(gearbox.GEAR_UP_KMH)), 1) < 1))
+
+    out = [metric(f"{tag}: mean speed", "km/h", float(tv.mean()), float(jv.mean()), 0.10),
+           metric(f"{tag}: top speed", "km/h", float(tv.max()), float(jv.max()), 0.10),
+           {"name": f"{tag}: share of steps within 1 km/h of a shift threshold", "unit": "1",
+            "torcs": near(tv), "jaxsim": near(jv), "rel_error": None, "tolerance": None,
+            "ok": None, "note": f"reported, no tolerance; agent {agent_path.name} #{whale}"}]
+    return out, {"agent": (DT * np.arange(len(tv)), tv, DT * np.arange(len(jv)), jv)}
+
+
 def plots(traces: dict[str, Any], folder: Path) -> list[str]:
     """Overlay PNGs: speed vs time per manoeuvre; track position along each lap."""
     import matplotlib
@@ -289,14 +342,16 @@ def plots(traces: dict[str, Any], folder: Path) -> list[str]:
     import matplotlib.pyplot as plt
 
     names = []
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
-    for ax, key in zip(axes.flat, ("launch", "brake100", "brake200", "coast200"), strict=True):
+    fig, axes = plt.subplots(2, 3, figsize=(15, 7))
+    keys = ("launch", "brake100", "brake200", "coast200", "agent")
+    for ax, key in zip(axes.flat[:len(keys)], keys, strict=True):
         tt, tv, jt, jv = traces[key]
         ax.plot(tt, tv, label="TORCS car1-trb1")
         ax.plot(jt, jv, "--", label="JAX car")
         ax.set(title=key, xlabel="t (s)", ylabel="speedX (km/h)")
         ax.set_xlim(0, max(tt[-1] if key != "brake200" else 3.0, 1.0))
         ax.legend()
+    axes.flat[-1].axis("off")
     fig.tight_layout()
     fig.savefig(folder / "sim_vs_torcs_speed.png", dpi=90)
     plt.close(fig)
@@ -329,6 +384,9 @@ def main() -> None:
     laps, lap_traces = scripted_laps(args.quick)
     metrics += laps
     traces.update(lap_traces)
+    agent, agent_traces = agent_closed_loop(args.quick)
+    metrics += agent
+    traces.update(agent_traces)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     pngs = plots(traces, RESULTS.parent)
     # the JAX car's speedY in scripted laps is reported above; its lap speed traces too
