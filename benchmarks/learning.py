@@ -507,6 +507,15 @@ def plot(curves: dict, path: Path) -> None:
     plt.close(fig)
 
 
+ALPINE_BAR_M = 3_000.0  # issue 16's acceptance: a greedy lap of Aalborg and 3,000 m of Alpine-1
+
+
+def meets_bar(run: dict) -> bool:
+    """A whole greedy lap of Aalborg and at least 3,000 m of Alpine-1, on the JAX car."""
+    return bool(run.get("aalborg_lap_completed")) and (
+        run.get("alpine_greedy_distance_m") or 0.0) >= ALPINE_BAR_M
+
+
 def summary_markdown(runs: list[dict]) -> str:
     """One row per (impl, backend, nets, variant, hparams, steps): each seed's greedy metres."""
     def cell(rs: list[dict], key: str, lap_key: str | None = None) -> str:
@@ -521,19 +530,22 @@ def summary_markdown(runs: list[dict]) -> str:
 
     groups: dict[tuple, list[dict]] = {}
     for r in runs:
-        k = (r["impl"], r.get("backend", "jaxsim"), r.get("nets", ""), r["variant"],
-             r["hparams"], (r.get("config") or {}).get("explore_steps", "-"), r["steps"])
+        k = (r.get("tag", ""), r["impl"], r.get("backend", "jaxsim"), r.get("nets", ""),
+             r["variant"], r["hparams"], (r.get("config") or {}).get("explore_steps", "-"),
+             r["steps"])
         groups.setdefault(k, []).append(r)
-    lines = ["| impl | trained on | nets | variant | hparams | explore steps | steps | Aalborg "
-             "greedy m (JAX car) | Alpine-1 greedy m (JAX car) | Aalborg m (TORCS) | Alpine-1 m "
-             "(TORCS) | max training episode m |", "|---" * 12 + "|"]
-    for k, rs in sorted(groups.items(), key=lambda kv: tuple(str(x) for x in kv[0][:6])
-                        + (kv[0][6],)):
+    lines = ["| tag | impl | trained on | nets | variant | hparams | explore steps | steps | "
+             "Aalborg greedy m (JAX car) | Alpine-1 greedy m (JAX car) | seeds at the bar | "
+             "Aalborg m (TORCS) | Alpine-1 m (TORCS) | max training episode m |",
+             "|---" * 14 + "|"]
+    for k, rs in sorted(groups.items(), key=lambda kv: tuple(str(x) for x in kv[0][:7])
+                        + (kv[0][7],)):
         rs = sorted(rs, key=lambda r: r["seed"])
+        bar = sum(meets_bar(r) for r in rs)
         lines.append("| " + " | ".join([
-            k[0], k[1], str(k[2]), k[3], k[4], str(k[5]), f"{k[6]:,}",
+            k[0] or "-", k[1], k[2], str(k[3]), k[4], k[5], str(k[6]), f"{k[7]:,}",
             cell(rs, "aalborg_greedy_distance_m", "aalborg_lap_completed"),
-            cell(rs, "alpine_greedy_distance_m"),
+            cell(rs, "alpine_greedy_distance_m"), f"{bar} / {len(rs)}",
             cell(rs, "torcs_aalborg_greedy_distance_m", "torcs_aalborg_lap_completed"),
             cell(rs, "torcs_alpine_greedy_distance_m"),
             cell(rs, "max_training_distance_m")]) + " |")

@@ -32,3 +32,15 @@ def test_tiny_run_then_merge(tmp_path):
     m2 = json.loads(again.read_text())
     assert len(m2["runs"]) == 3 and len(m2["parts"]) == 3
     assert set(m["curves"]) <= set(m2["curves"])
+
+
+def test_the_bar_needs_a_lap_and_3000_m_of_alpine_and_the_table_counts_it():
+    base = dict(impl="ddpg_jax", variant="v", hparams="reference", steps=100, tag="t")
+    runs = [dict(base, seed=0, aalborg_lap_completed=True, alpine_greedy_distance_m=3000.0),
+            dict(base, seed=1, aalborg_lap_completed=True, alpine_greedy_distance_m=2999.0),
+            dict(base, seed=2, aalborg_lap_completed=False, alpine_greedy_distance_m=5000.0)]
+    assert [learning.meets_bar(r) for r in runs] == [True, False, False]
+    row = learning.summary_markdown(runs).splitlines()[2]
+    assert "| 1 / 3 |" in row and row.startswith("| t |")
+    other = [dict(r, tag="u") for r in runs]  # another tag: its own row
+    assert len(learning.summary_markdown(runs + other).splitlines()) == 4
