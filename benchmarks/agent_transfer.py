@@ -1,0 +1,105 @@
+"""Saved agents driven greedily on the JAX car and in real TORCS, side by side.
+
+    python -m benchmarks.agent_transfer [--quick] [AGENT.agent.msgpack ...]
+
+For every whale of every agent file (``ddpg_jax.checkpoint.save_agent``; default: all of
+``benchmarks/results/agents/``), one greedy episode from the start line of Aalborg and of
+Alpine-1 in each backend (the paper's episode rules, up to 10,000 steps; TORCS in lockstep,
+so both are deterministic). Issue 16's question: does what a whale learned on the JAX car
+hold in TORCS? Needs ``python -m torcs_bridge.install``. ``--quick``: the first file, 2,000
+steps. Writes ``benchmarks/results/agent_transfer.json`` (``agents``: file, whale, and per
+track and backend the distance in metres, the lap flag and the reward).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import time
+from pathlib import Path
+
+from benchmarks.learning import greedy, lap_m, torcs_greedy
+
+RESULTS = Path(__file__).parent / "results"
+TRACKS = ("aalborg", "alpine-1")
+
+
+def drive(path: Path, max_steps: int) -> list[dict]:
+    """Every whale of one agent file on both tracks and both backends."""
+    from ddpg_jax.checkpoint import load_agent
+
+    ag = load_agent(path)
+    rows: list[dict] = []
+    res = {(b, t): (greedy if b == "jaxsim" else torcs_greedy)(ag.actor, ag.config, t, {},
+                                                                 max_steps)
+           for b in ("jaxsim", "torcs") for t in TRACKS}
+    n = len(res[("jaxsim", "aalborg")]["distance_m"])
+    for i in range(n):
+        row: dict = {"file": path.name, "whale": i, "max_steps": max_steps}
+        for (b, t), r in res.items():
+            key = f"{b}_{t.replace('-1', '')}"
+            row[f"{key}_distance_m"] = round(float(r["distance_m"][i]), 1)
+            row[f"{key}_lap"] = bool(r["distance_m"][i] >= lap_m(t))
+            row[f"{key}_reward"] = round(float(r["reward"][i]), 1)
+        rows.append(row)
+        print(f"{path.name} #{i}: Aalborg JAX {row['jaxsim_aalborg_distance_m']:7.0f} m, "
+              f"TORCS {row['torcs_aalborg_distance_m']:7.0f} m | Alpine-1 JAX "
+              f"{row['jaxsim_alpine_distance_m']:7.0f} m, TORCS "
+              f"{row['torcs_alpine_distance_m']:7.0f} m", flush=True)
+    return rows
+
+
+def markdown(rows: list[dict]) -> str:
+    """The side-by-side table."""
+    lines = ["| agent file | whale | Aalborg JAX car (m) | Aalborg TORCS (m) | Alpine-1 JAX car "
+             "(m) | Alpine-1 TORCS (m) |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        def c(k: str, lap: bool = False) -> str:
+            return f"{r[k + '_distance_m']:,.0f}" + (" (lap)" if lap and r[k + "_lap"] else "")
+        lines.append(f"| {r['file']} | {r['whale']} | {c('jaxsim_aalborg', True)} | "
+                     f"{c('torcs_aalborg', True)} | {c('jaxsim_alpine')} | "
+                     f"{c('torcs_alpine')} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Drive the agents, print the table, write the JSON (and the table as .md)."""
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.agent_transfer",
+                                 description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("agents", nargs="*", help="agent files (default: benchmarks/results/"
+                    "agents/*.agent.msgpack)")
+    ap.add_argument("--quick", action="store_true", help="the first file, 2,000 steps")
+    ap.add_argument("--max-steps", type=int, default=None, help="greedy episode cap "
+                    "(default 10,000; --quick 2,000)")
+    ap.add_argument("--out", default=str(RESULTS / "agent_transfer.json"))
+    args = ap.parse_args(argv)
+    files = [Path(a) for a in args.agents] or sorted(
+        (RESULTS / "agents").glob("*.agent.msgpack"))
+    if not files:
+        raise SystemExit("no agent files: pass some, or save some with "
+                         "python -m benchmarks.learning --save-agents")
+    for f in files:
+        if not f.is_file():
+            raise SystemExit(f"agent file not found: {f}")
+    if args.quick:
+        files = files[:1]
+    max_steps = args.max_steps or (2_000 if args.quick else 10_000)
+    t0 = time.perf_counter()
+    rows = [r for f in files for r in drive(f, max_steps)]
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
+        "benchmark": "agent_transfer", "quick": args.quick, "agents": rows,
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
+        "wall_s": round(time.perf_counter() - t0, 1)}, indent=1) + "\n")
+    table = markdown(rows)
+    out.with_suffix(".md").write_text("# Saved agents, greedy, on both backends\n\n" + table)
+    print(table)
+    print(f"wrote {out} and {out.with_suffix('.md')}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

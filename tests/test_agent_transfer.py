@@ -1,0 +1,34 @@
+"""Real TORCS: benchmarks.agent_transfer drives a saved agent on both backends."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from benchmarks import agent_transfer, learning
+from tests.torcs_support import robot_installed, torcs_marks  # noqa: F401
+
+pytestmark = torcs_marks(600)
+
+AGENT = (learning.RESULTS / "agents"
+         / "learning_nets64_steer_free_preact_brake_300k.agent.msgpack")
+
+
+def test_a_saved_agent_drives_in_both_backends(tmp_path):
+    out = tmp_path / "t.json"
+    assert agent_transfer.main([str(AGENT), "--max-steps", "300", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["agents"]
+    assert [r["whale"] for r in rows] == [0, 1, 2]
+    for r in rows:
+        for k in ("jaxsim_aalborg", "torcs_aalborg", "jaxsim_alpine", "torcs_alpine"):
+            assert 0.0 <= r[f"{k}_distance_m"] < 300 * 0.02 * 120 / 3.6 + 1, (k, r)
+            assert r[f"{k}_lap"] is False  # 300 steps cannot lap
+    # whale 0 drives off the line in both (its JAX-car greedy run is the benchmark's)
+    assert rows[0]["jaxsim_alpine_distance_m"] > 50 and rows[0]["torcs_alpine_distance_m"] > 50
+    assert "| learning_nets64" in (tmp_path / "t.md").read_text()
+
+
+def test_missing_agent_file_is_named(tmp_path):
+    with pytest.raises(SystemExit, match="agent file not found: .*nope"):
+        agent_transfer.main([str(tmp_path / "nope.agent.msgpack")])
