@@ -54,12 +54,13 @@ def markdown(rows: list[dict]) -> str:
     """The side-by-side table."""
     lines = ["| agent file | whale | Aalborg JAX car (m) | Aalborg TORCS (m) | Alpine-1 JAX car "
              "(m) | Alpine-1 TORCS (m) |", "|---|---|---|---|---|---|"]
+    def cell(r: dict, k: str) -> str:
+        return f"{r[k + '_distance_m']:,.0f}" + (" (lap)" if r[k + "_lap"] else "")
+
     for r in rows:
-        def c(k: str, lap: bool = False) -> str:
-            return f"{r[k + '_distance_m']:,.0f}" + (" (lap)" if lap and r[k + "_lap"] else "")
-        lines.append(f"| {r['file']} | {r['whale']} | {c('jaxsim_aalborg', True)} | "
-                     f"{c('torcs_aalborg', True)} | {c('jaxsim_alpine')} | "
-                     f"{c('torcs_alpine')} |")
+        lines.append(f"| {r['file']} | {r['whale']} | " + " | ".join(
+            cell(r, k) for k in ("jaxsim_aalborg", "torcs_aalborg", "jaxsim_alpine",
+                                 "torcs_alpine")) + " |")
     return "\n".join(lines) + "\n"
 
 

@@ -7,7 +7,8 @@ Same inputs in both backends: a launch at full throttle from the grid (speed and
 trace), coasting in gear from 200 km/h (drag and engine braking), rpm in each gear at fixed
 speeds, and the project's scripted driver (``sim_track.scripted``) for a lap of Aalborg and
 of Alpine-1 (lap time, distance), and a trained agent of issue 16's benchmark driving
-Alpine-1 greedily (closed loop: mean and top speed, time at the shift thresholds). Straight-line manoeuvres run on e-track-2's 600 m start
+Alpine-1 greedily (closed loop: mean and top speed, time at the shift thresholds).
+Straight-line manoeuvres run on e-track-2's 600 m start
 straight (TORCS; the JAX car on a flat straight, steer 0; TORCS steers to the axis); both
 gearboxes follow ``sim_track.gearbox``, except that TORCS reaches 200 km/h by shifting at
 8500 rpm (the speed rule's gearbox hunts at 140 km/h under full throttle, see there) and
