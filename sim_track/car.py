@@ -21,7 +21,8 @@ left in a gear shift; engine speed omega; the four wheel speeds. One step of ``d
   is fitted to). Resistance: ``drag * u^2 + rolling * m g``. The car never reverses.
 - Friction circle: the lateral force left is ``sqrt(F_grip^2 - F_long^2)``, as an
   acceleration ``a_lat_max``.
-- Steering and slip: wheel angle ``delta = steer * steer_lock``; yaw rate from the bicycle,
+- Steering and slip: the wheel angle ``delta`` moves towards ``steer * steer_lock`` by at most
+  ``steer_speed * dt`` per step (TORCS's max steer speed); yaw rate from the bicycle,
   ``r = u tan(delta) / wheelbase``, at most ``yaw_grip * a_lat_max / u``. Sideslip: in grip
   the velocity relaxes (time constant ``slip_tau``) to the linear-tyre steady state
   ``v* = r * (l_r - slip_gain * u^2)`` (``l_r`` the rear axle's distance, from the weight
@@ -67,6 +68,7 @@ class CarParams:
     wheelbase: jax.Array
     half_track: jax.Array
     steer_lock: jax.Array
+    steer_speed: jax.Array  # rad/s: the most the steered wheels turn per second
     wheel_radius: jax.Array  # rear (driven) wheels
     wheel_radius_front: jax.Array
     gear_ratios: jax.Array  # [6] overall ratios (gearbox x final drive), gears 1..6
@@ -106,6 +108,7 @@ CG_HEIGHT_M = 0.25  # Car/GC height
 FRONT_AXLE_X, REAR_AXLE_X = 1.22, -1.42  # Front Axle/xpos, Rear Axle/xpos (m)
 HALF_TRACK_M = (0.84 + 0.80) / 2  # |ypos| of the front (0.84) and rear (0.80) wheels
 STEER_LOCK_DEG = 21.0  # Steer/steer lock
+STEER_SPEED_DEG_S = 360.0  # Steer/max steer speed (simuv2 SimSteerUpdate limits the rate)
 RIM_IN = 18.0  # */rim diameter (in)
 FRONT_TYRE = (0.255, 0.40)  # Front * Wheel/tire width (m), tire height-width ratio
 REAR_TYRE = (0.330, 0.30)  # Rear * Wheel/tire width, tire height-width ratio
@@ -196,7 +199,8 @@ def default_car(**overrides: float) -> CarParams:
     f = lambda v: jnp.asarray(v, dtype=jnp.float32)  # noqa: E731
     base = dict(
         mass=MASS_KG + FUEL_L, wheelbase=WHEELBASE_M, half_track=HALF_TRACK_M,
-        steer_lock=math.radians(STEER_LOCK_DEG), wheel_radius=R_REAR,
+        steer_lock=math.radians(STEER_LOCK_DEG), steer_speed=math.radians(STEER_SPEED_DEG_S),
+        wheel_radius=R_REAR,
         wheel_radius_front=R_FRONT,
         gear_ratios=[g * FINAL_DRIVE for g in GEARS],
         gear_eff=[e * DIFF_EFF for e in GEAR_EFF],
@@ -229,6 +233,7 @@ class CarState:
     yaw_rate: jax.Array
     gear: jax.Array
     shift: jax.Array  # s left in the current gear shift (no drive meanwhile)
+    wheel_angle: jax.Array  # rad, the steered wheels (+ left), rate-limited
     omega: jax.Array
     wheel_spin: jax.Array  # [4] rad/s: FR, FL, RR, RL
 
@@ -239,7 +244,8 @@ def car_at_rest(x: jax.Array, y: jax.Array, yaw: jax.Array, car: CarParams) -> C
     z = jnp.zeros((), jnp.float32)
     return CarState(x=jnp.asarray(x, jnp.float32), y=jnp.asarray(y, jnp.float32),
                     yaw=jnp.asarray(yaw, jnp.float32), u=z, v=z, yaw_rate=z,
-                    gear=jnp.ones((), jnp.int32), shift=car.shift_time + z, omega=car.idle + z,
+                    gear=jnp.ones((), jnp.int32), shift=car.shift_time + z, wheel_angle=z,
+                    omega=car.idle + z,
                     wheel_spin=jnp.zeros((4,), jnp.float32))
 
 
@@ -311,7 +317,9 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     a_long_tyre = f_long / m
     a_lat_max = jnp.sqrt(jnp.maximum(a_grip * a_grip - a_long_tyre * a_long_tyre, 0.0))
 
-    delta = steer * car.steer_lock
+    # TORCS turns the wheels towards steer * lock at most steer_speed rad/s
+    step = car.steer_speed * dt
+    delta = st.wheel_angle + jnp.clip(steer * car.steer_lock - st.wheel_angle, -step, step)
     r_max = car.yaw_grip * a_lat_max / jnp.maximum(u, 1.0)
     r = jnp.clip(u * jnp.tan(delta) / car.wheelbase, -r_max, r_max)
     l_r = (1.0 - car.rear_weight) * car.wheelbase
@@ -338,4 +346,4 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     omega = jnp.maximum(car.idle, (u_new * (1.0 + slip) + spin) / car.wheel_radius * ratio)
     omega = jnp.minimum(jnp.where(locked, car.idle, omega), car.revs_max)
     return CarState(x=x, y=y, yaw=yaw, u=u_new, v=v_new, yaw_rate=r, gear=gear, shift=shift,
-                    omega=omega, wheel_spin=wheel_spin)
+                    wheel_angle=delta, omega=omega, wheel_spin=wheel_spin)

@@ -59,6 +59,7 @@ def test_shipped_constants_still_match_the_xml():
         list(car_lib.GEAR_EFF)
     assert _num(root, "Gearbox", "shift time") == car_lib.SHIFT_TIME_S
     assert _num(root, "Steer", "steer lock") == car_lib.STEER_LOCK_DEG
+    assert _num(root, "Steer", "max steer speed") == car_lib.STEER_SPEED_DEG_S
     assert _num(root, "Front Axle", "xpos") == car_lib.FRONT_AXLE_X
     assert _num(root, "Rear Axle", "xpos") == car_lib.REAR_AXLE_X
     for wheel, tyre in (("Front Right Wheel", car_lib.FRONT_TYRE),

@@ -135,7 +135,8 @@ def test_off_road_slows_the_car_faster_and_grips_less_at_the_same_inputs():
     assert off_acc - 2.0 < 0.6 * (on_acc - 2.0)
     # full lock at 50 km/h: the yaw rate is grip-limited, lower off the road
     car = default_car()
-    st = car_at_rest(0.0, 0.0, 0.0, car).replace(u=jnp.float32(14.0))
+    st = car_at_rest(0.0, 0.0, 0.0, car).replace(u=jnp.float32(14.0),
+                                                 wheel_angle=car.steer_lock)  # held at lock
     a = jnp.asarray([1.0, 0.3, 0.0], jnp.float32)
     r_on = float(car_step(st, a, car, jnp.float32(0.02), False).yaw_rate)
     r_off = float(car_step(st, a, car, jnp.float32(0.02), True).yaw_rate)

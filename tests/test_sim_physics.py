@@ -164,3 +164,17 @@ def test_a_shift_cuts_the_drive_for_exactly_its_time_and_defers_requests():
     assert g == 2 and np.isclose(drive, 0.5) and sh == 0.0
     g, sh, drive = at(1, 0.01)  # ... or the next shift starts right there
     assert g == 2 and drive == 0.0 and np.isclose(sh, 0.14)
+
+
+def test_the_wheels_turn_at_most_at_torcs_max_steer_speed():
+    car = default_car()
+    per_step = float(car.steer_speed) * 0.02  # 360 deg/s: 7.2 deg per 0.02 s step
+    tr = _drive(car, _moving(car, 20.0), [1.0, 0.3, 0.0], 5)
+    angle = np.asarray(tr.wheel_angle)
+    np.testing.assert_allclose(angle[:2], [per_step, 2 * per_step], rtol=1e-5)
+    np.testing.assert_allclose(angle[2:], float(car.steer_lock), rtol=1e-5)  # lock in 3 steps
+    # bang-bang steering (+1, -1, ...) moves the wheels by one step's worth, not lock to lock
+    st = _moving(car, 20.0)
+    for k in range(40):
+        st = car_step(st, jnp.asarray([1.0 if k % 2 == 0 else -1.0, 0.3, 0.0]), car, DT)
+        assert -1e-6 <= float(st.wheel_angle) <= per_step + 1e-6
