@@ -145,6 +145,18 @@ def lane_group(cfg: ExperimentConfig) -> int | None:
     return 1 if jax.default_backend() == "cpu" else None
 
 
+def restore_state(template: Any, path: Path) -> Any:
+    """A training checkpoint onto ``template``, or an error that says why it does not fit."""
+    try:
+        return serialization.from_bytes(template, path.read_bytes())
+    except (ValueError, KeyError, TypeError) as err:
+        raise RuntimeError(
+            f"{path}: this training checkpoint does not fit the current code's state (it was "
+            "written by another version, e.g. before the car state gained wheel_angle on "
+            "2026-12-17); resume it with the version that wrote it, or start a new run dir. "
+            f"({type(err).__name__}: {str(err)[:200]})") from err
+
+
 def ddpg_config(cfg: ExperimentConfig, max_batch: int):
     """The frozen DDPGConfig of a training under `cfg` (padded minibatch of `max_batch`)."""
     import ddpg_jax
@@ -396,7 +408,7 @@ class Experiment:
             return _load_npz(res_file), None
         state = trainer.init(key, hp)
         if state_file.exists():
-            state = serialization.from_bytes(state, state_file.read_bytes())
+            state = restore_state(state, state_file)
         if res_file.exists():
             self.progress.add_done(hp.n)
             return _load_npz(res_file), state
