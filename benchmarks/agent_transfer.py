@@ -19,7 +19,7 @@ import json
 import time
 from pathlib import Path
 
-from benchmarks.learning import greedy, lap_m, torcs_greedy
+from benchmarks.learning import greedy, torcs_greedy
 
 RESULTS = Path(__file__).parent / "results"
 TRACKS = ("aalborg", "alpine-1")
@@ -40,7 +40,7 @@ def drive(path: Path, max_steps: int) -> list[dict]:
         for (b, t), r in res.items():
             key = f"{b}_{t.replace('-1', '')}"
             row[f"{key}_distance_m"] = round(float(r["distance_m"][i]), 1)
-            row[f"{key}_lap"] = bool(r["distance_m"][i] >= lap_m(t))
+            row[f"{key}_lap"] = bool(r["lap"][i])
             row[f"{key}_reward"] = round(float(r["reward"][i]), 1)
         rows.append(row)
         print(f"{path.name} #{i}: Aalborg JAX {row['jaxsim_aalborg_distance_m']:7.0f} m, "

@@ -102,10 +102,10 @@ def _then(v0: float, after):
 
 # ---- the JAX car on a flat straight --------------------------------------------------------
 @jax.jit
-def _jax_straight(car, u0, acts):
+def _jax_straight(car, u0, acts, shift):
     st = car_lib.car_at_rest(0.0, 0.0, 0.0, car)
     st = jax.lax.cond(u0 > 0, lambda s: s.replace(
-        u=u0, gear=gearbox.gear_for(3.6 * u0, xp=jnp), shift=jnp.float32(0.0)),
+        u=u0, gear=gearbox.gear_for(3.6 * u0, xp=jnp), shift=shift),
         lambda s: s, st)
 
     def body(s, a):
@@ -114,10 +114,13 @@ def _jax_straight(car, u0, acts):
     return jax.lax.scan(body, st, acts)[1]
 
 
-def jax_straight(u0_kmh: float, accel: float, brake: float, n: int) -> dict[str, np.ndarray]:
-    """Speed (km/h), distance, rpm, gear every DT under constant pedals."""
+def jax_straight(u0_kmh: float, accel: float, brake: float, n: int, neutral: bool = False
+                 ) -> dict[str, np.ndarray]:
+    """Speed (km/h), distance, rpm, gear every DT under constant pedals; ``neutral``: the
+    engine never drives (a shift held open: what the car does between two gears)."""
     acts = jnp.tile(jnp.asarray([0.0, accel, brake], jnp.float32), (n, 1))
-    v, x, rpm, g = _jax_straight(car_lib.default_car(), jnp.float32(u0_kmh / 3.6), acts)
+    v, x, rpm, g = _jax_straight(car_lib.default_car(), jnp.float32(u0_kmh / 3.6), acts,
+                                 jnp.float32(1e9 if neutral else 0.0))
     return {"t": DT * np.arange(1, n + 1), "v": np.asarray(v), "dist": np.asarray(x),
             "rpm": np.asarray(rpm), "gear": np.asarray(g)}
 
@@ -197,6 +200,18 @@ def straight_line(quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     out.append(trace_metric("coasting in gear from 200 km/h: speed trace (0.5 s, 8 s)", ts, tv,
                             tt, j["v"], j["t"]))
     traces["coast200"] = (tt, tv, j["t"], j["v"])
+    # the same in neutral (TORCS gear 0; the JAX car with its drive cut, as during a shift):
+    # drag and rolling alone, without engine braking
+    pol, st = _then(200.0, lambda s: (_axis(s), 0.0, 0.0, 0))
+    rec = torcs_run(STRAIGHT, pol, 700)
+    k0 = st["k"]
+    r0 = rec[k0 - 1]
+    tt = np.array([r["t"] for r in rec[k0:]]) - r0["t"]
+    tv = np.array([r["v"] for r in rec[k0:]])
+    j = jax_straight(r0["v"], 0.0, 0.0, int(4.0 / DT), neutral=True)
+    ts = np.arange(0.5, min(4.0, tt[-1]) + 1e-6, 0.5)
+    out.append(trace_metric("coasting in neutral from 200 km/h: speed trace (0.5 s, 4 s)", ts,
+                            tv, tt, j["v"], j["t"]))
     return out, traces
 
 
