@@ -83,6 +83,15 @@ VARIANTS: dict[str, tuple[dict, dict, int]] = {
     "sfpb_smooth": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
                          target_noise=0.2, **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}),
                     {}, 10_000),
+    # ... with TD3's clipped double-Q only (twin critics, the TD target takes the smaller)
+    "sfpb_twin": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
+                       twin_critics=True, **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}),
+                  {}, 10_000),
+    # ... with all of TD3 (Fujimoto et al. 2018): twin critics, target smoothing 0.2, the
+    # actor and targets updated every second step
+    "sfpb_td3": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
+                      twin_critics=True, policy_delay=2, target_noise=0.2,
+                      **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}), {}, 10_000),
     # the annealed noise with brake bursts (ddpg_jax.noise; not in the reference code)
     "annealed_bursts": (dict(noise="annealed", brake_burst_rate=0.01, **TORCS_NOISE), {},
                         10_000),

@@ -102,7 +102,9 @@ class DDPGConfig:
     (``ddpg_jax.losses.actor_loss``), ``reward_scale`` (rewards stored in the replay are
     multiplied by it; the recorded episode rewards, the fitness, are not) and
     ``target_noise``/``target_noise_clip`` (TD3's target policy smoothing,
-    ``ddpg_jax.losses.td_target``).
+    ``ddpg_jax.losses.td_target``), ``twin_critics`` (TD3's clipped double-Q: two critics
+    of the same shape, the TD target takes the smaller, the actor follows the first) and
+    ``policy_delay`` (TD3: the actor and both targets move on every d-th update only).
     """
 
     actor_hidden: tuple[int, ...] = (300, 300)      # Table 3
@@ -130,6 +132,8 @@ class DDPGConfig:
     reward_scale: float = 1.0                       # rewards stored in the replay times this
     target_noise: float = 0.0                       # TD3 target smoothing (x half-range)
     target_noise_clip: float = 0.5                  # its clip (x half-range)
+    twin_critics: bool = False                      # TD3 clipped double-Q (ddpg_jax.losses)
+    policy_delay: int = 1                           # TD3: actor + targets every d-th update
     warmup_actions: str = "policy"                  # policy (+ noise) | uniform (as SB3)
     n_episodes: int | None = 100
     max_episode_steps: int | None = None            # expected env cap; checked if env has it
@@ -196,6 +200,11 @@ class DDPGConfig:
             bad("target_noise", "a float >= 0 (0: no target smoothing, the paper's DDPG)")
         if not self.target_noise_clip > 0.0:
             bad("target_noise_clip", "a float > 0")
+        if not isinstance(self.twin_critics, bool):
+            bad("twin_critics", "True or False")
+        if isinstance(self.policy_delay, bool) or int(self.policy_delay) != self.policy_delay \
+                or self.policy_delay < 1:
+            bad("policy_delay", "an integer >= 1 (1: the paper's DDPG, 2: TD3's)")
         if self.final_init != "fan_in" and not (
                 isinstance(self.final_init, int | float) and self.final_init > 0.0):
             bad("final_init", "a float > 0 (half-width of the output layers' uniform init) "

@@ -33,19 +33,38 @@ def target_action(target_actor: Params, next_obs: jax.Array, config: DDPGConfig,
     return jnp.clip(a_next + eps * 0.5 * (high - low), low, high)
 
 
+def critic_values(critic: Params, obs: jax.Array, action: jax.Array, config: DDPGConfig | None
+                  ) -> jax.Array:
+    """Q of every critic: [C, ...] with C = 2 under ``config.twin_critics`` (their parameters
+    stacked on a leading axis), else 1."""
+    if config is not None and config.twin_critics:
+        return jax.vmap(critic_apply, in_axes=(0, None, None))(critic, obs, action)
+    return critic_apply(critic, obs, action)[None]
+
+
+def first_critic(critic: Params, config: DDPGConfig | None) -> Params:
+    """The critic the actor follows (TD3: the first of the twins)."""
+    if config is not None and config.twin_critics:
+        return jax.tree_util.tree_map(lambda x: x[0], critic)
+    return critic
+
+
 def td_target(target_actor: Params, target_critic: Params, batch: Batch, gamma: jax.Array,
               config: DDPGConfig, key: jax.Array | None = None) -> jax.Array:
     """Eq. 11: y = r + gamma (1 - terminated) Q'(s', a') with a' = ``target_action``
-    (mu'(s') unless target smoothing is on); truncation bootstraps."""
+    (mu'(s') unless target smoothing is on); truncation bootstraps. Twin critics: the smaller
+    of the two target Q' (TD3's clipped double-Q)."""
     a_next = target_action(target_actor, batch.next_obs, config, key)
-    q_next = critic_apply(target_critic, batch.next_obs, a_next)
+    q_next = jnp.min(critic_values(target_critic, batch.next_obs, a_next, config), axis=0)
     return batch.reward + gamma * (1.0 - batch.terminated) * q_next
 
 
-def critic_loss(critic: Params, batch: Batch, y: jax.Array, weights: jax.Array) -> jax.Array:
-    """Eq. 10: L = 1/b sum_i (y_i - Q(s_i, a_i))^2 over the whale's own b samples."""
-    err = jax.lax.stop_gradient(y) - critic_apply(critic, batch.obs, batch.action)
-    return jnp.sum(weights * err * err)
+def critic_loss(critic: Params, batch: Batch, y: jax.Array, weights: jax.Array,
+                config: DDPGConfig | None = None) -> jax.Array:
+    """Eq. 10: L = 1/b sum_i (y_i - Q(s_i, a_i))^2 over the whale's own b samples (twin
+    critics: the sum of both critics' losses, against the same y)."""
+    err = jax.lax.stop_gradient(y)[None] - critic_values(critic, batch.obs, batch.action, config)
+    return jnp.sum(weights[None] * err * err)
 
 
 def actor_loss(actor: Params, critic: Params, batch: Batch, weights: jax.Array,
@@ -56,6 +75,7 @@ def actor_loss(actor: Params, critic: Params, batch: Batch, weights: jax.Array,
     square of the squashed heads' pre-activations, which keeps tanh/sigmoid heads out of
     saturation, where the DPG through them vanishes.
     """
+    critic = first_critic(critic, config)
     if config.actor_preact_penalty == 0.0:
         q = critic_apply(critic, batch.obs, actor_apply(actor, batch.obs, config))
         return -jnp.sum(weights * q)

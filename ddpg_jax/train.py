@@ -205,8 +205,9 @@ class Trainer:
             batch = jax.vmap(buffer_sample, in_axes=(0, 0, None, None))(
                 kk, b, cfg.max_batch_size, n)
             k_upd = jax.vmap(jax.random.fold_in, in_axes=(0, None))(kk, 1)
-            new, cl, al = jax.vmap(ddpg_update, in_axes=(0, 0, 0, 0, 0, None, 0))(
-                lrn, batch, st.hp.gamma, st.hp.tau, st.hp.batch_size, cfg, k_upd)
+            new, cl, al = jax.vmap(ddpg_update, in_axes=(0, 0, 0, 0, 0, None, 0, 0))(
+                lrn, batch, st.hp.gamma, st.hp.tau, st.hp.batch_size, cfg, k_upd,
+                st.stats.n_updates)
             ok = jnp.isfinite(cl) & jnp.isfinite(al) & jax.vmap(all_finite)(
                 (new.actor, new.critic))
             return new, cl, al, ok

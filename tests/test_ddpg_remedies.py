@@ -7,8 +7,12 @@ import numpy as np
 import pytest
 
 from ddpg_jax import OU_TORCS, DDPGConfig
-from ddpg_jax.losses import actor_loss, batch_mask, target_action, td_target
-from ddpg_jax.networks import actor_preact, init_actor, init_critic
+from ddpg_jax import HParams, make_train, vmap_env
+from ddpg_jax.learner import ddpg_update, learner_init
+from ddpg_jax.losses import (actor_loss, batch_mask, critic_loss, critic_values, target_action,
+                             td_target)
+from ddpg_jax.networks import actor_apply, actor_preact, init_actor, init_critic
+from ddpg_jax.probe_envs import CountdownEnv
 from ddpg_jax.noise import ou_reset
 from ddpg_jax.replay import Batch
 from ddpg_jax.train import explore_action
@@ -146,3 +150,79 @@ def test_target_smoothing_changes_the_td_target_only_when_on():
     assert not np.allclose(off, on)
     np.testing.assert_array_equal(on, td_target(actor, critic, batch, 0.99, cfg,
                                                 jax.random.PRNGKey(7)))
+
+
+def _twin_setup(**kw):
+    cfg = DDPGConfig(**SMALL, twin_critics=True, **kw)
+    lrn = learner_init(jax.random.PRNGKey(8), 29, 1e-3, 1e-3, cfg)
+    k = jax.random.split(jax.random.PRNGKey(9), 3)
+    n = cfg.max_batch_size
+    batch = Batch(jax.random.normal(k[0], (n, 29)), jax.random.uniform(k[1], (n, 3)),
+                  jnp.ones(n), jax.random.normal(k[2], (n, 29)), jnp.zeros(n))
+    return cfg, lrn, batch
+
+
+def test_twin_critics_are_two_independent_critics_and_the_target_takes_the_smaller():
+    cfg, lrn, batch = _twin_setup()
+    one = [jax.tree_util.tree_map(lambda x, i=i: x[i], lrn.critic) for i in (0, 1)]
+    assert one[0]["out"]["w"].shape == init_critic(jax.random.PRNGKey(0), 29, cfg)["out"]["w"].shape
+    assert not np.allclose(one[0]["h0"]["w"], one[1]["h0"]["w"])  # two different inits
+    q = critic_values(lrn.critic, batch.next_obs, actor_apply(lrn.actor, batch.next_obs, cfg),
+                      cfg)
+    assert q.shape == (2, batch.reward.shape[0])
+    single = cfg.replace(twin_critics=False)
+    each = [td_target(lrn.target_actor, c, batch, 0.99, single) for c in one]
+    y = td_target(lrn.target_actor, lrn.target_critic, batch, 0.99, cfg)
+    np.testing.assert_allclose(y, np.minimum(*each), rtol=1e-6)
+    assert (np.asarray(each[0]) != np.asarray(each[1])).any()  # the min is not trivial
+    # the critic loss is the sum of both critics' losses; the actor follows the first
+    w = batch_mask(batch.reward.shape[0], jnp.int32(32))
+    np.testing.assert_allclose(
+        critic_loss(lrn.critic, batch, y, w, cfg),
+        sum(critic_loss(c, batch, y, w, single) for c in one), rtol=1e-5)
+    np.testing.assert_allclose(actor_loss(lrn.actor, lrn.critic, batch, w, cfg),
+                               actor_loss(lrn.actor, one[0], batch, w, single), rtol=1e-6)
+
+
+def test_policy_delay_moves_actor_and_targets_only_every_dth_update():
+    cfg, lrn, batch = _twin_setup(policy_delay=2)
+    args = (batch, jnp.float32(0.99), jnp.float32(0.01), jnp.int32(32), cfg, None)
+    moved = lambda a, b: not np.allclose(a["out"]["w"], b["out"]["w"])  # noqa: E731
+    on, _, _ = ddpg_update(lrn, *args, update_index=jnp.int32(4))
+    off, _, _ = ddpg_update(lrn, *args, update_index=jnp.int32(5))
+    for new in (on, off):
+        assert moved(new.critic, lrn.critic)  # the critic learns every update
+    assert moved(on.actor, lrn.actor) and moved(on.target_critic, lrn.target_critic)
+    assert moved(on.target_actor, lrn.target_actor)
+    for f in ("actor", "target_actor", "target_critic"):
+        np.testing.assert_array_equal(getattr(off, f)["out"]["w"], getattr(lrn, f)["out"]["w"])
+    with pytest.raises(ValueError, match="update_index"):
+        ddpg_update(lrn, *args)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="policy_delay"):
+            DDPGConfig(**SMALL, policy_delay=bad)
+
+
+def test_td3_critics_both_converge_to_the_known_q_and_count_every_update():
+    """Countdown (terminating, H = 5): both twins learn Q*(t); the critic updates every step,
+    the actor every second one."""
+    env1 = CountdownEnv(horizon=5, terminal=True)
+    env = vmap_env(env1)
+    cfg = DDPGConfig(actor_hidden=(32, 32), critic_hidden=(64, 64), buffer_capacity=2000,
+                     max_batch_size=64, n_episodes=None, total_steps=3000, warmup_steps=64,
+                     twin_critics=True, policy_delay=2, target_noise=0.2)
+    gamma = 0.75
+    hp = HParams.create([1e-4] * 2, [2e-3] * 2, [gamma] * 2, [0.02] * 2, [64, 32])
+    st = make_train(cfg, env, env.default_params()).run(hp, jax.random.PRNGKey(0))
+    assert np.asarray(st.stats.n_updates).tolist() == [3000 - 64 + 1] * 2
+    assert st.learner.critic["out"]["w"].shape[:2] == (2, 2)  # whales x twins
+    t = np.arange(5)
+    obs = np.zeros((5, 29), np.float32)
+    obs[:, 0] = t / 5  # a single-mode countdown leaves dim 1 at 0
+    act = np.tile(np.array([0.0, 0.5, 0.5], np.float32), (5, 1))
+    for i in range(2):
+        crit = jax.tree_util.tree_map(lambda x: x[i], st.learner.critic)  # noqa: B023
+        q = np.asarray(critic_values(crit, obs, act, cfg))
+        for j in range(2):
+            np.testing.assert_allclose(q[j], env1.q_star(t, gamma, True), rtol=0.08,
+                                       err_msg=f"whale {i} twin {j}")
