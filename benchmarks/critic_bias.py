@@ -29,7 +29,7 @@ RESULTS = Path(__file__).parent / "results"
 CRASH_STEPS = 100
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _trace(cfg: Any, max_steps: int) -> Any:
     """A jitted greedy Aalborg rollout of N actors recording observation, action, reward and
     liveness (the critic is applied afterwards). A separate XLA program from
@@ -64,7 +64,7 @@ def _trace(cfg: Any, max_steps: int) -> Any:
     return run
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _q(cfg: Any) -> Any:
     """Q of every critic of N agents on their recorded steps: [T, N, C]."""
     import jax

@@ -6,14 +6,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ddpg_jax import OU_TORCS, DDPGConfig
-from ddpg_jax import HParams, make_train, vmap_env
+from ddpg_jax import OU_TORCS, DDPGConfig, HParams, make_train, vmap_env
 from ddpg_jax.learner import ddpg_update, learner_init
-from ddpg_jax.losses import (actor_loss, batch_mask, critic_loss, critic_values, target_action,
-                             td_target)
+from ddpg_jax.losses import (
+    actor_loss,
+    batch_mask,
+    critic_loss,
+    critic_values,
+    target_action,
+    td_target,
+)
 from ddpg_jax.networks import actor_apply, actor_preact, init_actor, init_critic
-from ddpg_jax.probe_envs import CountdownEnv
 from ddpg_jax.noise import ou_reset
+from ddpg_jax.probe_envs import CountdownEnv
 from ddpg_jax.replay import Batch
 from ddpg_jax.train import explore_action
 
