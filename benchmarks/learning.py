@@ -92,6 +92,13 @@ VARIANTS: dict[str, tuple[dict, dict, int]] = {
     "sfpb_td3": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
                       twin_critics=True, policy_delay=2, target_noise=0.2,
                       **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}), {}, 10_000),
+    # ... with 5-step TD targets (ddpg_jax.replay.buffer_sample_nstep; as D4PG's n = 5)
+    "sfpb_n5": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
+                     n_step=5, **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}), {}, 10_000),
+    # ... TD3 with 5-step TD targets
+    "sfpb_td3_n5": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
+                         twin_critics=True, policy_delay=2, target_noise=0.2, n_step=5,
+                         **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}), {}, 10_000),
     # the annealed noise with brake bursts (ddpg_jax.noise; not in the reference code)
     "annealed_bursts": (dict(noise="annealed", brake_burst_rate=0.01, **TORCS_NOISE), {},
                         10_000),

@@ -104,7 +104,8 @@ class DDPGConfig:
     ``target_noise``/``target_noise_clip`` (TD3's target policy smoothing,
     ``ddpg_jax.losses.td_target``), ``twin_critics`` (TD3's clipped double-Q: two critics
     of the same shape, the TD target takes the smaller, the actor follows the first) and
-    ``policy_delay`` (TD3: the actor and both targets move on every d-th update only).
+    ``policy_delay`` (TD3: the actor and both targets move on every d-th update only),
+    ``n_step`` (n-step TD targets: ``ddpg_jax.replay.buffer_sample_nstep``).
     """
 
     actor_hidden: tuple[int, ...] = (300, 300)      # Table 3
@@ -134,6 +135,7 @@ class DDPGConfig:
     target_noise_clip: float = 0.5                  # its clip (x half-range)
     twin_critics: bool = False                      # TD3 clipped double-Q (ddpg_jax.losses)
     policy_delay: int = 1                           # TD3: actor + targets every d-th update
+    n_step: int = 1                                 # rewards summed per TD target (replay)
     warmup_actions: str = "policy"                  # policy (+ noise) | uniform (as SB3)
     n_episodes: int | None = 100
     max_episode_steps: int | None = None            # expected env cap; checked if env has it
@@ -205,6 +207,8 @@ class DDPGConfig:
         if isinstance(self.policy_delay, bool) or int(self.policy_delay) != self.policy_delay \
                 or self.policy_delay < 1:
             bad("policy_delay", "an integer >= 1 (1: the paper's DDPG, 2: TD3's)")
+        if isinstance(self.n_step, bool) or int(self.n_step) != self.n_step or self.n_step < 1:
+            bad("n_step", "an integer >= 1 (1: the paper's one-step TD target)")
         if self.final_init != "fan_in" and not (
                 isinstance(self.final_init, int | float) and self.final_init > 0.0):
             bad("final_init", "a float > 0 (half-width of the output layers' uniform init) "

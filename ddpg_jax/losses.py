@@ -53,10 +53,12 @@ def td_target(target_actor: Params, target_critic: Params, batch: Batch, gamma: 
               config: DDPGConfig, key: jax.Array | None = None) -> jax.Array:
     """Eq. 11: y = r + gamma (1 - terminated) Q'(s', a') with a' = ``target_action``
     (mu'(s') unless target smoothing is on); truncation bootstraps. Twin critics: the smaller
-    of the two target Q' (TD3's clipped double-Q)."""
+    of the two target Q' (TD3's clipped double-Q). n-step batches: y = R + gamma^m (1 -
+    terminated) Q'(s_(t+m), a') with R their summed rewards."""
     a_next = target_action(target_actor, batch.next_obs, config, key)
     q_next = jnp.min(critic_values(target_critic, batch.next_obs, a_next, config), axis=0)
-    return batch.reward + gamma * (1.0 - batch.terminated) * q_next
+    discount = gamma if batch.discount is None else batch.discount  # n-step: gamma^m
+    return batch.reward + discount * (1.0 - batch.terminated) * q_next
 
 
 def critic_loss(critic: Params, batch: Batch, y: jax.Array, weights: jax.Array,

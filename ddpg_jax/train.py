@@ -20,7 +20,7 @@ from ddpg_jax.env_api import BatchEnv
 from ddpg_jax.learner import Learner, all_finite, ddpg_update, learner_init
 from ddpg_jax.networks import Params, actor_apply
 from ddpg_jax.noise import annealed_noise, brake_bursts, explore_scale, ou_reset, ou_step
-from ddpg_jax.replay import Buffer, buffer_add, buffer_init, buffer_sample
+from ddpg_jax.replay import Buffer, buffer_add, buffer_init, buffer_sample, buffer_sample_nstep
 
 STATUS_NAMES = ("ok", "diverged")
 
@@ -197,13 +197,17 @@ class Trainer:
         r = jnp.asarray(r, jnp.float32)
         r_learn = r if cfg.reward_scale == 1.0 else r * jnp.float32(cfg.reward_scale)
         buf = jax.vmap(buffer_add)(st.buffer, st.obs, a, r_learn, info["terminal_obs"], term,
-                                   active)
+                                   active, term | trunc)
         learn = active & (buf.size >= need)
 
         def update(args: tuple, n: int | None = None) -> tuple:
             lrn, b, kk = args  # n: the first n of the max_batch_size draws (a bucket)
-            batch = jax.vmap(buffer_sample, in_axes=(0, 0, None, None))(
-                kk, b, cfg.max_batch_size, n)
+            if cfg.n_step == 1:
+                batch = jax.vmap(buffer_sample, in_axes=(0, 0, None, None))(
+                    kk, b, cfg.max_batch_size, n)
+            else:
+                batch = jax.vmap(buffer_sample_nstep, in_axes=(0, 0, None, None, 0, None))(
+                    kk, b, cfg.max_batch_size, cfg.n_step, st.hp.gamma, n)
             k_upd = jax.vmap(jax.random.fold_in, in_axes=(0, None))(kk, 1)
             new, cl, al = jax.vmap(ddpg_update, in_axes=(0, 0, 0, 0, 0, None, 0, 0))(
                 lrn, batch, st.hp.gamma, st.hp.tau, st.hp.batch_size, cfg, k_upd,
