@@ -176,15 +176,20 @@ def test_learning_remedy_options_reach_the_ddpg_config():
     assert (base.actor_preact_penalty, base.brake_burst_rate, base.reward_scale) == (0, 0, 1)
     cfg = C.resolve("smoke", {"steer_theta": 0.0, "actor_preact_penalty": 1.0,
                               "brake_burst_rate": 0.01, "reward_scale": 0.1,
-                              "target_noise": 0.2})
+                              "target_noise": 0.2, "twin_critics": True, "policy_delay": 2,
+                              "n_step": 5})
     d = E.ddpg_config(cfg, 64)
     assert (base.target_noise, d.target_noise) == (0.0, 0.2)
+    assert (base.twin_critics, base.policy_delay, base.n_step) == (False, 1, 1)
+    assert (d.twin_critics, d.policy_delay, d.n_step) == (True, 2, 5)
     assert d.ou_theta == (0.0, 1.0, 1.0) and d.ou_mu == base.ou_mu
     assert (d.actor_preact_penalty, d.brake_burst_rate, d.reward_scale) == (1.0, 0.01, 0.1)
     for bad, match in (({"steer_theta": -0.5}, "'steer_theta'"),
                        ({"reward_scale": 0.0}, "'reward_scale'"),
                        ({"actor_preact_penalty": -1.0}, "'actor_preact_penalty'"),
                        ({"target_noise": -0.1}, "'target_noise'"),
+                       ({"policy_delay": 0}, "'policy_delay'"),
+                       ({"n_step": 0}, "'n_step'"),
                        ({"brake_burst_rate": 0.1, "noise": "torcs"}, "'brake_burst_rate'")):
         with pytest.raises(C.ConfigError, match=match):
             C.resolve("smoke", bad)

@@ -75,6 +75,9 @@ class ExperimentConfig:
     reward_scale: float = 1.0
     actor_preact_penalty: float = 0.0
     target_noise: float = 0.0
+    twin_critics: bool = False
+    policy_delay: int = 1
+    n_step: int = 1
     warmup_actions: str = "policy"
     final_init: str = "3e-3"  # output-layer init half-width (Table 3), or fan_in
     buffer_size: int = 100_000
@@ -164,6 +167,12 @@ HELP = {
     "target_noise": "TD3's target policy smoothing: the TD target's next action gets "
     "N(0, s^2) noise (s times each action's half-range, clipped at 0.5 half-ranges); not in "
     "the paper (Fujimoto et al. 2018); 0 = the paper's DDPG",
+    "twin_critics": "TD3's clipped double-Q: two critics of the paper's shape, the TD target "
+    "takes the smaller, the actor follows the first (Fujimoto et al. 2018; not in the paper)",
+    "policy_delay": "TD3: the actor and the target networks move on every d-th update only "
+    "(TD3: 2); 1 = the paper's DDPG",
+    "n_step": "TD targets sum the rewards of n consecutive steps of an episode before they "
+    "bootstrap (y = R + gamma^n Q'; as D4PG, no off-policy correction); 1 = the paper",
     "warmup_actions": "actions during the replay warm-up: policy (actor + noise) | uniform "
     "(uniform in the action box, as SB3's learning_starts)",
     "final_init": "output layers' init U[-x, x] (Table 3: 3e-3) or fan_in (1/sqrt(fan in), "
@@ -406,6 +415,7 @@ def validate(cfg: ExperimentConfig) -> None:
                           f"{cfg.actor_preact_penalty}")
     if not cfg.target_noise >= 0:
         raise ConfigError(f"option 'target_noise': a number >= 0, got {cfg.target_noise}")
+    _positive(cfg, ("policy_delay", "n_step"))
     if cfg.random_start and cfg.backend != "jaxsim":
         raise ConfigError("option 'random_start': only with backend jaxsim; allowed: false "
                           f"with backend {cfg.backend}")
