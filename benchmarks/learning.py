@@ -99,6 +99,16 @@ VARIANTS: dict[str, tuple[dict, dict, int]] = {
     "sfpb_td3_n5": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
                          twin_critics=True, policy_delay=2, target_noise=0.2, n_step=5,
                          **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}), {}, 10_000),
+    # ... with one tanh pedal for accel and brake (ddpg_jax.networks.actor_output): the
+    # penalty keeps two sigmoid heads off 0, and a brake of 0.02 holds the car at a shift
+    "sfpb_pedal": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
+                        pedal_head=True, **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}), {},
+                   10_000),
+    # ... TD3 with the pedal
+    "sfpb_td3_pedal": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
+                            twin_critics=True, policy_delay=2, target_noise=0.2,
+                            pedal_head=True, **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}),
+                       {}, 10_000),
     # the annealed noise with brake bursts (ddpg_jax.noise; not in the reference code)
     "annealed_bursts": (dict(noise="annealed", brake_burst_rate=0.01, **TORCS_NOISE), {},
                         10_000),

@@ -105,7 +105,10 @@ class DDPGConfig:
     ``ddpg_jax.losses.td_target``), ``twin_critics`` (TD3's clipped double-Q: two critics
     of the same shape, the TD target takes the smaller, the actor follows the first) and
     ``policy_delay`` (TD3: the actor and both targets move on every d-th update only),
-    ``n_step`` (n-step TD targets: ``ddpg_jax.replay.buffer_sample_nstep``).
+    ``n_step`` (n-step TD targets: ``ddpg_jax.replay.buffer_sample_nstep``) and
+    ``pedal_head`` (``ddpg_jax.networks.actor_output``: the actor's accel and brake come from
+    one tanh output, accel = max(p, 0), brake = max(-p, 0), so a driving actor brakes exactly
+    0; with two sigmoids a brake of exactly 0 needs a saturated head).
     """
 
     actor_hidden: tuple[int, ...] = (300, 300)      # Table 3
@@ -136,6 +139,7 @@ class DDPGConfig:
     twin_critics: bool = False                      # TD3 clipped double-Q (ddpg_jax.losses)
     policy_delay: int = 1                           # TD3: actor + targets every d-th update
     n_step: int = 1                                 # rewards summed per TD target (replay)
+    pedal_head: bool = False                        # one tanh pedal: accel (> 0) | brake (< 0)
     warmup_actions: str = "policy"                  # policy (+ noise) | uniform (as SB3)
     n_episodes: int | None = 100
     max_episode_steps: int | None = None            # expected env cap; checked if env has it
@@ -207,6 +211,11 @@ class DDPGConfig:
         if isinstance(self.policy_delay, bool) or int(self.policy_delay) != self.policy_delay \
                 or self.policy_delay < 1:
             bad("policy_delay", "an integer >= 1 (1: the paper's DDPG, 2: TD3's)")
+        if not isinstance(self.pedal_head, bool):
+            bad("pedal_head", "True or False")
+        if self.pedal_head and tuple(self.actor_heads) != ("tanh", "sigmoid", "sigmoid"):
+            bad("pedal_head", "False unless actor_heads is (steer, accel, brake) = ('tanh', "
+                "'sigmoid', 'sigmoid')")
         if isinstance(self.n_step, bool) or int(self.n_step) != self.n_step or self.n_step < 1:
             bad("n_step", "an integer >= 1 (1: the paper's one-step TD target)")
         if self.final_init != "fan_in" and not (
@@ -225,6 +234,11 @@ class DDPGConfig:
     def action_dim(self) -> int:
         """Number of action dimensions."""
         return len(self.actor_heads)
+
+    @property
+    def actor_outputs(self) -> int:
+        """Width of the actor's output layer (``pedal_head``: one less than the action)."""
+        return self.action_dim - 1 if self.pedal_head else self.action_dim
 
     @property
     def n_record(self) -> int:

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from ddpg_jax.config import DDPGConfig
-from ddpg_jax.networks import Params, actor_apply, actor_preact, apply_heads, critic_apply
+from ddpg_jax.networks import Params, actor_apply, actor_output, actor_preact, critic_apply
 from ddpg_jax.replay import Batch
 
 
@@ -82,7 +82,8 @@ def actor_loss(actor: Params, critic: Params, batch: Batch, weights: jax.Array,
         q = critic_apply(critic, batch.obs, actor_apply(actor, batch.obs, config))
         return -jnp.sum(weights * q)
     z = actor_preact(actor, batch.obs, config)
-    q = critic_apply(critic, batch.obs, apply_heads(z, config.actor_heads))
-    squashed = jnp.asarray([h != "linear" for h in config.actor_heads], jnp.float32)
+    q = critic_apply(critic, batch.obs, actor_output(z, config))
+    squashed = (jnp.ones(config.actor_outputs, jnp.float32) if config.pedal_head else
+                jnp.asarray([h != "linear" for h in config.actor_heads], jnp.float32))
     pen = jnp.sum(squashed * z * z, axis=-1) / jnp.maximum(jnp.sum(squashed), 1.0)
     return jnp.sum(weights * (config.actor_preact_penalty * pen - q))

@@ -36,7 +36,7 @@ def init_actor(key: jax.Array, obs_dim: int, config: DDPGConfig) -> Params:
     sizes = (obs_dim, *config.actor_hidden)
     keys = jax.random.split(key, len(sizes))
     p = {f"h{i}": _dense(keys[i], sizes[i], sizes[i + 1]) for i in range(len(sizes) - 1)}
-    p["out"] = _dense(keys[-1], sizes[-1], config.action_dim, _final_scale(config))
+    p["out"] = _dense(keys[-1], sizes[-1], config.actor_outputs, _final_scale(config))
     return p
 
 
@@ -61,6 +61,15 @@ def apply_heads(x: jax.Array, heads: tuple[str, ...]) -> jax.Array:
     return jnp.stack(cols, axis=-1)
 
 
+def actor_output(z: jax.Array, config: DDPGConfig) -> jax.Array:
+    """The action from the output layer's pre-activations z: per-dimension heads, or with
+    ``config.pedal_head`` (steer, p) -> (tanh steer, max(tanh p, 0), max(-tanh p, 0))."""
+    if not config.pedal_head:
+        return apply_heads(z, config.actor_heads)
+    pedal = jnp.tanh(z[..., 1])
+    return jnp.stack([jnp.tanh(z[..., 0]), jax.nn.relu(pedal), jax.nn.relu(-pedal)], axis=-1)
+
+
 def actor_preact(params: Params, obs: jax.Array, config: DDPGConfig) -> jax.Array:
     """The actor's output layer before its heads: obs [..., D] -> [..., A]."""
     x = obs
@@ -71,7 +80,7 @@ def actor_preact(params: Params, obs: jax.Array, config: DDPGConfig) -> jax.Arra
 
 def actor_apply(params: Params, obs: jax.Array, config: DDPGConfig) -> jax.Array:
     """mu(s | theta): obs [..., D] -> action [..., A]."""
-    return apply_heads(actor_preact(params, obs, config), config.actor_heads)
+    return actor_output(actor_preact(params, obs, config), config)
 
 
 def critic_apply(params: Params, obs: jax.Array, action: jax.Array) -> jax.Array:

@@ -16,7 +16,7 @@ from ddpg_jax.losses import (
     target_action,
     td_target,
 )
-from ddpg_jax.networks import actor_apply, actor_preact, init_actor, init_critic
+from ddpg_jax.networks import actor_apply, actor_output, actor_preact, init_actor, init_critic
 from ddpg_jax.noise import ou_reset
 from ddpg_jax.probe_envs import CountdownEnv
 from ddpg_jax.replay import Batch
@@ -231,3 +231,39 @@ def test_td3_critics_both_converge_to_the_known_q_and_count_every_update():
         for j in range(2):
             np.testing.assert_allclose(q[j], env1.q_star(t, gamma, True), rtol=0.08,
                                        err_msg=f"whale {i} twin {j}")
+
+
+def test_pedal_head_never_accelerates_and_brakes_at_once_and_brakes_exactly_zero():
+    cfg = DDPGConfig(**SMALL, pedal_head=True)
+    actor = init_actor(jax.random.PRNGKey(1), 29, cfg)
+    assert actor["out"]["w"].shape == (16, 2) and cfg.actor_outputs == 2
+    z = jnp.stack([jnp.linspace(-3, 3, 101), jnp.linspace(-3, 3, 101)], axis=-1)
+    a = np.asarray(actor_output(z, cfg))
+    assert a.shape == (101, 3)
+    np.testing.assert_allclose(a[:, 0], np.tanh(np.linspace(-3, 3, 101)), atol=1e-6)
+    assert (a[:, 1] * a[:, 2] == 0).all()  # accel and brake exclusive
+    assert (a[51:, 2] == 0).all() and (a[51:, 1] > 0).all()  # p > 0: brake exactly 0
+    np.testing.assert_allclose(a[:, 1] - a[:, 2], np.tanh(np.linspace(-3, 3, 101)), atol=1e-6)
+    # the two-sigmoid actor's brake is exactly 0 only in saturation
+    assert float(jax.nn.sigmoid(-3.0)) > 0.04
+    # the DPG reaches the pedal on both sides of 0
+    for p in (-1.0, 1.0):
+        g = jax.grad(lambda x: jnp.sum(actor_output(jnp.array([0.0, x]), cfg)[1:]
+                                       * jnp.array([1.0, 2.0])))(p)
+        assert abs(float(g)) > 0.1
+    obs = jax.random.normal(jax.random.PRNGKey(2), (8, 29))
+    assert actor_apply(actor, obs, cfg).shape == (8, 3)
+    with pytest.raises(ValueError, match="pedal_head"):
+        DDPGConfig(**SMALL, pedal_head=True, actor_heads=("tanh", "sigmoid", "linear"))
+
+
+def test_pedal_head_penalty_covers_both_outputs():
+    cfg = DDPGConfig(**SMALL, pedal_head=True, actor_preact_penalty=1.0)
+    actor = init_actor(jax.random.PRNGKey(1), 29, cfg)
+    actor = {**actor, "out": {"w": jnp.zeros_like(actor["out"]["w"]), "b": jnp.array([1.0, 3.0])}}
+    critic = jax.tree_util.tree_map(jnp.zeros_like, init_critic(jax.random.PRNGKey(4), 29, cfg))
+    obs = jnp.zeros((8, 29))
+    batch = Batch(obs, jnp.zeros((8, 3)), jnp.zeros(8), obs, jnp.zeros(8))
+    w = batch_mask(8, jnp.int32(8))
+    np.testing.assert_allclose(actor_loss(actor, critic, batch, w, cfg), (1.0 + 9.0) / 2,
+                               rtol=1e-6)
