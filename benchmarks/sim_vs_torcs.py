@@ -389,6 +389,24 @@ def plots(traces: dict[str, Any], folder: Path) -> list[str]:
     return names
 
 
+def part_throttle(quick: bool) -> list[dict[str, Any]]:
+    """From the grid at constant part pedals, the shared gearbox: accel 0.7 alone, and with
+    the 2 % brake that sigmoid brake heads never quite release (issue 16's trained actors:
+    brake ~0.02), which holds the car at a shift threshold."""
+    out = []
+    n = 750 if quick else 1000
+    for accel, brake in ((0.7, 0.0), (0.7, 0.021), (1.0, 0.021)):
+        rec = torcs_run(STRAIGHT, lambda s, k, a=accel, b=brake: (
+            _axis(s), a, b, gearbox.gear_for_float(s["speedX"][0])), n)
+        tt, tv = np.array([r["t"] for r in rec]), np.array([r["v"] for r in rec])
+        j = jax_straight(0.0, accel, brake, n)
+        for t1 in (5.0, n * DT - 1.0):
+            out.append(metric(f"accel {accel}, brake {brake} from the grid: speed at "
+                              f"{t1:.0f} s", "km/h", float(np.interp(t1, tt, tv)),
+                              float(np.interp(t1, j["t"], j["v"])), 0.10))
+    return out
+
+
 def main() -> None:
     """Run everything, write the JSON and the plots."""
     ap = argparse.ArgumentParser(description=__doc__)
@@ -397,6 +415,7 @@ def main() -> None:
     t0 = time.time()
     metrics, traces = straight_line(args.quick)
     metrics += rpm_in_gears(args.quick)
+    metrics += part_throttle(args.quick)
     laps, lap_traces = scripted_laps(args.quick)
     metrics += laps
     traces.update(lap_traces)
