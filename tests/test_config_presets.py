@@ -177,11 +177,12 @@ def test_learning_remedy_options_reach_the_ddpg_config():
     cfg = C.resolve("smoke", {"steer_theta": 0.0, "actor_preact_penalty": 1.0,
                               "brake_burst_rate": 0.01, "reward_scale": 0.1,
                               "target_noise": 0.2, "twin_critics": True, "policy_delay": 2,
-                              "n_step": 5})
+                              "n_step": 5, "pedal_head": True})
     d = E.ddpg_config(cfg, 64)
     assert (base.target_noise, d.target_noise) == (0.0, 0.2)
     assert (base.twin_critics, base.policy_delay, base.n_step) == (False, 1, 1)
     assert (d.twin_critics, d.policy_delay, d.n_step) == (True, 2, 5)
+    assert (base.pedal_head, d.pedal_head, d.actor_outputs) == (False, True, 2)
     assert d.ou_theta == (0.0, 1.0, 1.0) and d.ou_mu == base.ou_mu
     assert (d.actor_preact_penalty, d.brake_burst_rate, d.reward_scale) == (1.0, 0.01, 0.1)
     for bad, match in (({"steer_theta": -0.5}, "'steer_theta'"),

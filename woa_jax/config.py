@@ -78,6 +78,7 @@ class ExperimentConfig:
     twin_critics: bool = False
     policy_delay: int = 1
     n_step: int = 1
+    pedal_head: bool = False
     warmup_actions: str = "policy"
     final_init: str = "3e-3"  # output-layer init half-width (Table 3), or fan_in
     buffer_size: int = 100_000
@@ -173,6 +174,9 @@ HELP = {
     "(TD3: 2); 1 = the paper's DDPG",
     "n_step": "TD targets sum the rewards of n consecutive steps of an episode before they "
     "bootstrap (y = R + gamma^n Q'; as D4PG, no off-policy correction); 1 = the paper",
+    "pedal_head": "the actor's accel and brake come from one tanh output p: accel = max(p, 0), "
+    "brake = max(-p, 0), so a driving actor brakes exactly 0 (two sigmoids under "
+    "actor_preact_penalty drag a ~2 %% brake); not in the paper",
     "warmup_actions": "actions during the replay warm-up: policy (actor + noise) | uniform "
     "(uniform in the action box, as SB3's learning_starts)",
     "final_init": "output layers' init U[-x, x] (Table 3: 3e-3) or fan_in (1/sqrt(fan in), "

@@ -168,7 +168,8 @@ def ddpg_config(cfg: ExperimentConfig, max_batch: int):
                  brake_burst_rate=cfg.brake_burst_rate, reward_scale=cfg.reward_scale,
                  actor_preact_penalty=cfg.actor_preact_penalty, target_noise=cfg.target_noise,
                  twin_critics=bool(cfg.twin_critics), policy_delay=cfg.policy_delay,
-                 n_step=cfg.n_step, final_init=cfgmod.final_init_value(cfg.final_init))
+                 n_step=cfg.n_step, pedal_head=bool(cfg.pedal_head),
+                 final_init=cfgmod.final_init_value(cfg.final_init))
     if cfg.steer_theta >= 0:
         noise["ou_theta"] = (float(cfg.steer_theta), *noise["ou_theta"][1:])
     group = lane_group(cfg)
