@@ -25,6 +25,19 @@ RESULTS = Path(__file__).parent / "results"
 TRACKS = ("aalborg", "alpine-1")
 
 
+def agent_files(given: list, quick: bool, max_steps: int | None) -> tuple[list[Path], int]:
+    """The agent files to drive (given, or all saved ones; --quick: the first) and the step
+    cap (default 10,000; --quick 2,000); exits naming a missing file."""
+    files = [Path(a) for a in given] or sorted((RESULTS / "agents").glob("*.agent.msgpack"))
+    if not files:
+        raise SystemExit("no agent files: pass some, or save some with "
+                         "python -m benchmarks.learning --save-agents")
+    for f in files:
+        if not f.is_file():
+            raise SystemExit(f"agent file not found: {f}")
+    return (files[:1] if quick else files), max_steps or (2_000 if quick else 10_000)
+
+
 def drive(path: Path, max_steps: int) -> list[dict]:
     """Every whale of one agent file on both tracks and both backends."""
     from ddpg_jax.checkpoint import load_agent
@@ -76,17 +89,7 @@ def main(argv: list[str] | None = None) -> int:
                     "(default 10,000; --quick 2,000)")
     ap.add_argument("--out", default=str(RESULTS / "agent_transfer.json"))
     args = ap.parse_args(argv)
-    files = [Path(a) for a in args.agents] or sorted(
-        (RESULTS / "agents").glob("*.agent.msgpack"))
-    if not files:
-        raise SystemExit("no agent files: pass some, or save some with "
-                         "python -m benchmarks.learning --save-agents")
-    for f in files:
-        if not f.is_file():
-            raise SystemExit(f"agent file not found: {f}")
-    if args.quick:
-        files = files[:1]
-    max_steps = args.max_steps or (2_000 if args.quick else 10_000)
+    files, max_steps = agent_files(args.agents, args.quick, args.max_steps)
     t0 = time.perf_counter()
     rows = [r for f in files for r in drive(f, max_steps)]
     out = Path(args.out)

@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.agent_transfer import agent_files
+
 RESULTS = Path(__file__).parent / "results"
 CRASH_STEPS = 100
 
@@ -131,15 +133,14 @@ def _pct(v: float | None) -> str:
 
 def markdown(rows: list[dict]) -> str:
     """One line per whale."""
-    pct = _pct
     lines = ["| agent file | whale | Aalborg (m) | Q bias, episode | Q bias, last "
              f"{CRASH_STEPS} steps before the crash | min-of-twins bias, episode |",
              "|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['file']} | {r['whale']} | {r['distance_m']:,.0f}"
-                     f"{'' if r['crashed'] else ' (no crash)'} | {pct(r['bias_q1'])} | "
-                     f"{pct(r['crash_bias_q1'])} | "
-                     f"{pct(r['bias_qmin']) if r['twin'] else '-'} |")
+                     f"{'' if r['crashed'] else ' (no crash)'} | {_pct(r['bias_q1'])} | "
+                     f"{_pct(r['crash_bias_q1'])} | "
+                     f"{_pct(r['bias_qmin']) if r['twin'] else '-'} |")
     return "\n".join(lines) + "\n"
 
 
@@ -152,16 +153,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--max-steps", type=int, default=None, help="step cap (default 10,000)")
     ap.add_argument("--out", type=Path, default=RESULTS / "critic_bias.json")
     args = ap.parse_args(argv)
-    files = args.files or sorted((RESULTS / "agents").glob("*.agent.msgpack"))
-    if not files:
-        raise SystemExit("critic_bias: no agent files given or found in "
-                         f"{RESULTS / 'agents'}")
-    for f in files:
-        if not f.is_file():
-            raise SystemExit(f"critic_bias: no such agent file: {f}")
-    if args.quick:
-        files = files[:1]
-    max_steps = args.max_steps or (2_000 if args.quick else 10_000)
+    files, max_steps = agent_files(args.files, args.quick, args.max_steps)
     rows = [r for f in files for r in bias_rows(f, max_steps)]
     out = {"date": datetime.date.today().isoformat(), "max_steps": max_steps,
            "crash_steps": CRASH_STEPS, "agents": rows}
