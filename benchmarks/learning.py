@@ -41,6 +41,7 @@ HPARAMS = {
                           batch_size=50),
 }
 TORCS_NOISE = dict(ou_theta=(0.6, 1.0, 1.0), ou_mu=(0.0, 0.5, -0.1), ou_sigma=(0.3, 0.1, 0.05))
+FLYING = {"random_start": True, "start_speed_kmh": 150.0, "n_starts": 1024}
 # name -> (DDPGConfig fields, env default_params fields, training episode cap)
 VARIANTS: dict[str, tuple[dict, dict, int]] = {
     # the pipeline's noise before issue 16: an OU state with the TORCS means added to the
@@ -109,6 +110,14 @@ VARIANTS: dict[str, tuple[dict, dict, int]] = {
                             twin_critics=True, policy_delay=2, target_noise=0.2,
                             pedal_head=True, **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}),
                        {}, 10_000),
+    # "flying" random starts (JAX car only): training episodes start at one of 1,024 points
+    # of Aalborg at 0-150 km/h (sim_track.env), so the critic sees the corners at many speeds
+    "sfpb_fly": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
+                      **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}), FLYING, 10_000),
+    # ... with the one tanh pedal
+    "sfpb_pedal_fly": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
+                            pedal_head=True, **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}),
+                       FLYING, 10_000),
     # the annealed noise with brake bursts (ddpg_jax.noise; not in the reference code)
     "annealed_bursts": (dict(noise="annealed", brake_burst_rate=0.01, **TORCS_NOISE), {},
                         10_000),
@@ -172,6 +181,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--random-start", action="store_true",
                     help="training episodes start anywhere on Aalborg (greedy evaluation "
                     "still from the start line)")
+    ap.add_argument("--flying-start", type=float, default=None, metavar="KMH",
+                    help="training episodes start at one of 1,024 points of Aalborg, rolling "
+                    "at 0..KMH km/h (JAX car only; greedy evaluation still from the line)")
     ap.add_argument("--torcs-validate", action="store_true",
                     help="also drive the final actors greedily in real TORCS (Aalborg and "
                     "Alpine-1; needs python -m torcs_bridge.install)")
@@ -304,8 +316,11 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
     ddpg_kw, env_kw, cap = VARIANTS[name]
     ddpg_kw, env_kw = dict(ddpg_kw), dict(env_kw)
     random_start = bool(env_kw.pop("random_start", False) or args.random_start)
+    starts = {k: env_kw.pop(k) for k in ("start_speed_kmh", "n_starts") if k in env_kw}
+    if args.flying_start is not None:
+        random_start, starts = True, {"start_speed_kmh": args.flying_start, "n_starts": 1024}
     if args.backend == "torcs":
-        random_start = False  # TORCS starts on the grid
+        random_start, starts = False, {}  # TORCS starts on the grid
     if ddpg_kw.get("noise") != "ou" or ddpg_kw.get("explore_steps") or args.explore_steps:
         ddpg_kw["explore_steps"] = args.explore_steps or max(budgets) // 2
     if args.final_init is not None:
@@ -348,7 +363,7 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
         env = SimTrackEnv()
         benv = vmap_env(env)
         params = env.default_params(track="aalborg", max_steps=cap,
-                                    random_start=random_start, **env_kw)
+                                    random_start=random_start, **starts, **env_kw)
     tr = ddpg_jax.make_train(cfg, benv, params)
     hp = HParams.create(*([HPARAMS[h][k] for h, _ in whales] for k in
                           ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")))
@@ -396,7 +411,7 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
                 "training_episodes": int(res["episodes"][i]),
                 "nets": args.nets, "tag": args.tag, "backend": args.backend,
                 "config": {k: v for k, v in ddpg_kw.items()} | env_kw | {
-                    "episode_cap": cap, "random_start": random_start},
+                    "episode_cap": cap, "random_start": random_start, **starts},
             })
             r = runs[-1]
             print(f"{name:22s} {h:14s} seed {s} {b:>7,} steps {wall:7.0f}s  Aalborg "
@@ -625,6 +640,9 @@ def main(argv: list[str] | None = None) -> int:
         args.nets = "64" if args.nets == "table3" else args.nets
     if args.backend == "torcs":
         args.torcs_validate = True
+        if args.flying_start is not None:
+            raise SystemExit("--flying-start: only with --backend jaxsim (TORCS starts on "
+                             "the grid)")
         if args.random_start:
             raise SystemExit("--random-start: only with --backend jaxsim (TORCS starts on "
                              "the grid; variants with random starts train from the grid)")

@@ -249,6 +249,21 @@ def car_at_rest(x: jax.Array, y: jax.Array, yaw: jax.Array, car: CarParams) -> C
                     wheel_spin=jnp.zeros((4,), jnp.float32))
 
 
+def car_at_speed(x: jax.Array, y: jax.Array, yaw: jax.Array, u: jax.Array, car: CarParams
+                 ) -> CarState:
+    """A car rolling straight ahead at u (m/s) along its yaw, in the gearbox rule's gear
+    for u with no shift under way, wheels rolling, engine at the wheels' speed (no slip);
+    at u = 0 exactly :func:`car_at_rest`. The JAX car's "flying" starts."""
+    rest = car_at_rest(x, y, yaw, car)
+    u = jnp.maximum(jnp.asarray(u, jnp.float32), 0.0)
+    gear = gearbox.gear_for(u * 3.6, xp=jnp)
+    omega = jnp.clip(u / car.wheel_radius * car.gear_ratios[gear - 1], car.idle, car.revs_max)
+    spin = jnp.stack([u / car.wheel_radius_front] * 2 + [u / car.wheel_radius] * 2)
+    moving = rest.replace(u=u, gear=gear, shift=jnp.zeros_like(u), omega=omega,
+                          wheel_spin=spin.astype(jnp.float32))
+    return jax.tree.map(lambda a, b: jnp.where(u > 0.0, a, b), moving, rest)
+
+
 def _gear(gear: jax.Array, u: jax.Array, car: CarParams) -> jax.Array:
     """The shared gearbox rule (``sim_track.gearbox``) at speed u (m/s); gears 1..6."""
     del gear, car

@@ -22,6 +22,10 @@ or past ``barrier_track_pos`` (this car has no barriers: that ends the episode,
 Starts: at rest, centred, on the start line, or with ``random_start`` on one of
 ``n_starts`` evenly spaced points of the centreline, drawn uniformly at each reset; the
 start observations are precomputed in ``EnvParams`` so a reset costs no ray casting.
+``start_speed_kmh`` > 0 makes them "flying" starts (JAX car only; TORCS starts on the
+grid): start k rolls along the centreline at ``frac(k * 0.618...) * start_speed_kmh``
+(a golden-ratio sequence, so neighbouring points get far-apart speeds), in the gearbox's
+gear for that speed (``sim_track.car.car_at_speed``).
 """
 
 from __future__ import annotations
@@ -36,11 +40,12 @@ from flax import struct
 
 from sim_track import obs as obs_lib
 from sim_track import rules as rules_lib
-from sim_track.car import CarParams, CarState, car_at_rest, car_step, default_car
+from sim_track.car import CarParams, CarState, car_at_speed, car_step, default_car
 from sim_track.sensors import centreline_pose, localise, rangefinders, wrap_angle
 from sim_track.tracks import Track, load_track, pad_track
 
 MS_TO_KMH = 3.6
+GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0  # the flying starts' speed sequence
 
 
 @struct.dataclass
@@ -59,6 +64,7 @@ class EnvParams:
     start_seg: jax.Array  # [K]
     start_s: jax.Array  # [K]
     start_pose: jax.Array  # [K, 3] x, y, yaw
+    start_u: jax.Array  # [K] m/s (0: at rest)
     start_obs: jax.Array  # [K, 29]
 
 
@@ -115,7 +121,8 @@ def sensors_obs(sn: Sensors) -> jax.Array:
 def _start_state(params: EnvParams, k: jax.Array) -> EnvState:
     pose = params.start_pose[k]
     z = jnp.zeros((), jnp.int32)
-    return EnvState(car=car_at_rest(pose[0], pose[1], pose[2], params.car),
+    return EnvState(car=car_at_speed(pose[0], pose[1], pose[2], params.start_u[k],
+                                     params.car),
                     seg=params.start_seg[k], s=params.start_s[k], t=z, no_progress=z,
                     distance=jnp.zeros((), jnp.float32), off_road=jnp.zeros((), bool))
 
@@ -133,6 +140,7 @@ class SimTrackEnv:
         max_steps: int | None = None,
         random_start: bool = False,
         n_starts: int = 64,
+        start_speed_kmh: float = 0.0,
         rangefinder_angles_deg: Any = obs_lib.DEFAULT_RANGEFINDER_ANGLES_DEG,
         min_progress_kmh: float | None = None,
         no_progress_steps: int | None = None,
@@ -155,6 +163,9 @@ class SimTrackEnv:
                              f"degrees, got {angles!r}")
         if n_starts < 1:
             raise ValueError(f"n_starts must be >= 1, got {n_starts}")
+        if not 0.0 <= start_speed_kmh <= 300.0:
+            raise ValueError("start_speed_kmh: the flying starts' top speed in km/h, from 0 "
+                             f"(starts at rest) to 300, got {start_speed_kmh!r}")
         r = rules_lib.rules(rules, max_steps=max_steps, min_progress_kmh=min_progress_kmh,
                             no_progress_steps=no_progress_steps, offroad_ends=offroad_ends,
                             barrier_track_pos=barrier_track_pos)
@@ -168,11 +179,12 @@ class SimTrackEnv:
             offroad_ends=jnp.asarray(r.offroad_ends, bool),
             barrier_track_pos=f(r.barrier_track_pos),
             start_seg=jnp.zeros((n_starts,), jnp.int32), start_s=jnp.zeros((n_starts,)),
-            start_pose=jnp.zeros((n_starts, 3)),
+            start_pose=jnp.zeros((n_starts, 3)), start_u=jnp.zeros((n_starts,)),
             start_obs=jnp.zeros((n_starts, obs_lib.OBS_DIM)),
         )
         frac = np.arange(n_starts) / n_starts if random_start else np.zeros(n_starts)
-        return with_starts(params, f(frac * float(trk.length)))
+        speed = (np.arange(n_starts) * GOLDEN % 1.0) * start_speed_kmh / MS_TO_KMH
+        return with_starts(params, f(frac * float(trk.length)), f(speed))
 
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
         """Draw a start from the params' start table: (obs f32[29], state)."""
@@ -207,24 +219,29 @@ class SimTrackEnv:
                 terminated, truncated, info)
 
 
-def _start_readings(params: EnvParams, s: jax.Array) -> tuple[jax.Array, ...]:
+def _start_readings(params: EnvParams, s: jax.Array, speed: jax.Array
+                    ) -> tuple[jax.Array, ...]:
     trk = params.track
     seg = jnp.clip(jnp.searchsorted(trk.s, s, side="right") - 1, 0, trk.n_seg - 1)
     u = s - trk.s[seg]
     x, y, h = centreline_pose(trk, seg, u)
-    car = car_at_rest(x, y, h, params.car)
+    car = car_at_speed(x, y, h, speed, params.car)
     obs = sensors_obs(read_sensors(trk, car, seg, params.rangefinder_angles))
     return seg, jnp.stack([x, y, h]), obs
 
 
-_start_readings_jit = jax.jit(jax.vmap(_start_readings, in_axes=(None, 0)))
+_start_readings_jit = jax.jit(jax.vmap(_start_readings, in_axes=(None, 0, 0)))
 
 
-def with_starts(params: EnvParams, start_s: jax.Array) -> EnvParams:
-    """Fill the start table for arc lengths ``start_s`` [K] (host side; recompute it after
-    changing the track, car or rangefinder angles)."""
-    seg, pose, obs = _start_readings_jit(params, start_s)
-    return params.replace(start_seg=seg, start_s=start_s, start_pose=pose, start_obs=obs)
+def with_starts(params: EnvParams, start_s: jax.Array, start_u: jax.Array | None = None
+                ) -> EnvParams:
+    """Fill the start table for arc lengths ``start_s`` [K] and speeds ``start_u`` [K] m/s
+    (default: at rest) (host side; recompute it after changing the track, car or
+    rangefinder angles)."""
+    start_u = jnp.zeros_like(start_s) if start_u is None else start_u
+    seg, pose, obs = _start_readings_jit(params, start_s, start_u)
+    return params.replace(start_seg=seg, start_s=start_s, start_pose=pose, start_u=start_u,
+                          start_obs=obs)
 
 
 def stack_params(params: list[EnvParams]) -> EnvParams:

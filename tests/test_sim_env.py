@@ -63,6 +63,31 @@ def test_random_starts_spread_over_the_track():
     assert abs(float(obs[0])) < 1e-3
 
 
+def test_flying_starts_roll_at_their_table_speed():
+    from sim_track.gearbox import gear_for_float
+
+    params = ENV.default_params("aalborg", random_start=True, n_starts=64,
+                                start_speed_kmh=150.0)
+    kmh = np.asarray(params.start_u) * 3.6
+    assert kmh.min() >= 0.0 and kmh.max() <= 150.0 and kmh.max() > 140.0
+    # neighbouring points get far-apart speeds (the golden-ratio sequence), not a ramp
+    assert np.median(np.abs(np.diff(kmh))) > 30.0
+    np.testing.assert_allclose(np.asarray(params.start_obs[:, 21]) * 300.0, kmh, rtol=1e-5)
+    for i in range(8):
+        obs, st = ENV.reset(jax.random.key(i), params)
+        v = float(st.car.u) * 3.6
+        assert float(obs[21]) * 300.0 == pytest.approx(v, rel=1e-5)
+        assert int(st.car.gear) == gear_for_float(v) and float(st.car.shift) == 0.0
+        if v > 20.0:  # rolling on: the next step (no pedals) keeps nearly all the speed
+            nxt = STEP(jax.random.key(0), st, jnp.zeros(3), params)[1]
+            assert 0.97 * v < float(nxt.car.u) * 3.6 < v
+    # 0 (the default) keeps every start at rest, in first gear engaging
+    rest = ENV.default_params("aalborg", random_start=True, n_starts=64)
+    np.testing.assert_array_equal(np.asarray(rest.start_u), 0.0)
+    st = ENV.reset(jax.random.key(1), rest)[1]
+    assert float(st.car.u) == 0.0 and float(st.car.shift) > 0.0
+
+
 @pytest.mark.parametrize("name", ["aalborg", "alpine-1"])
 def test_scripted_controller_laps_the_track(name):
     params = PARAMS[name]
@@ -197,3 +222,5 @@ def test_bad_params_are_errors():
         ENV.default_params("aalborg", rangefinder_angles_deg=[0.0, 120.0])
     with pytest.raises(ValueError, match="n_starts"):
         ENV.default_params("aalborg", n_starts=0)
+    with pytest.raises(ValueError, match="start_speed_kmh.*0.*300"):
+        ENV.default_params("aalborg", start_speed_kmh=-5.0)
