@@ -123,6 +123,11 @@ def test_budget_counts():
 
 
 def test_random_start_only_on_jaxsim_and_old_configs_resume():
+    with pytest.raises(C.ConfigError, match="'start_speed_kmh': only with backend jaxsim"):
+        C.resolve("smoke", {"start_speed_kmh": 150.0, "backend": "torcs"})
+    with pytest.raises(C.ConfigError, match="'start_speed_kmh': km/h from 0"):
+        C.resolve("smoke", {"start_speed_kmh": 400.0})
+    assert C.resolve("smoke", {"start_speed_kmh": 150.0}).start_speed_kmh == 150.0
     with pytest.raises(C.ConfigError, match="'random_start': only with backend jaxsim"):
         C.resolve("smoke", {"random_start": True, "backend": "torcs"})
     with pytest.raises(C.ConfigError, match="'val_random_start'"):

@@ -198,6 +198,14 @@ def test_engine_passes_random_start_per_purpose():
     eng._env(eng.val_env_factory, cfg.val_track, cfg.val_max_steps, 2, "validate")
     assert calls == [("aalborg", H, 2, "train", {}),
                      ("alpine-1", H, 2, "validate", {"random_start": True})]
+    calls.clear()
+    fly = experiment.Engine(cfg.replace(start_speed_kmh=150.0, val_random_start=False),
+                            env_factory=factory)
+    fly._env(fly.env_factory, cfg.train_track, cfg.max_steps, 2, "train")
+    fly._env(fly.val_env_factory, cfg.val_track, cfg.val_max_steps, 2, "validate")
+    assert calls == [("aalborg", H, 2, "train", {"random_start": True,
+                                                 "start_speed_kmh": 150.0, "n_starts": 1024}),
+                     ("alpine-1", H, 2, "validate", {})]
 
 
 @pytest.mark.parametrize("name", ["random", "pso", "tpe"])

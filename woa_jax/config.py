@@ -58,6 +58,7 @@ class ExperimentConfig:
     max_steps: int = 100_000
     total_steps: int = 0  # 0 = the paper's budget form (episodes); > 0 = steps per whale
     random_start: bool = False  # training episodes start anywhere on the track (jaxsim)
+    start_speed_kmh: float = 0.0  # > 0: flying training starts at 0..this km/h (jaxsim)
     episode_rules: str = "paper"  # sim_track.rules: when an episode ends (both backends)
     no_progress_steps: int = -1  # -1 = the rule set's own
     val_episodes: int = 10
@@ -135,6 +136,9 @@ HELP = {
     "this many consecutive steps below 5 km/h of progress (0 = never; -1 = the set's own)",
     "random_start": "start each training episode at one of 64 points along the track "
     "(jaxsim only; default: the start line, as the paper)",
+    "start_speed_kmh": "flying training starts (jaxsim only): each training episode starts "
+    "at one of 1,024 points along the track (implies random_start), rolling at a speed of "
+    "0..this km/h, so the critic sees every corner at many speeds (0 = at rest, the paper's)",
     "val_random_start": "start each validation episode at one of 64 points along the track "
     "(jaxsim only; with the fixed start line, a greedy agent's episodes on the JAX car are "
     "identical)",
@@ -423,6 +427,12 @@ def validate(cfg: ExperimentConfig) -> None:
     if cfg.random_start and cfg.backend != "jaxsim":
         raise ConfigError("option 'random_start': only with backend jaxsim; allowed: false "
                           f"with backend {cfg.backend}")
+    if not 0.0 <= cfg.start_speed_kmh <= 300.0:
+        raise ConfigError("option 'start_speed_kmh': km/h from 0 (starts at rest) to 300, got "
+                          f"{cfg.start_speed_kmh}")
+    if cfg.start_speed_kmh > 0 and cfg.backend != "jaxsim":
+        raise ConfigError("option 'start_speed_kmh': only with backend jaxsim (TORCS starts "
+                          f"on the grid); allowed: 0 with backend {cfg.backend}")
     if cfg.val_random_start and cfg.resolved_validate_backend != "jaxsim":
         raise ConfigError("option 'val_random_start': only with validate_backend jaxsim; "
                           "allowed: false with torcs")
