@@ -184,6 +184,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--flying-start", type=float, default=None, metavar="KMH",
                     help="training episodes start at one of 1,024 points of Aalborg, rolling "
                     "at 0..KMH km/h (JAX car only; greedy evaluation still from the line)")
+    ap.add_argument("--starts", type=int, default=0, metavar="K",
+                    help="also drive each actor greedily from K starts at rest 0, 2, 4, ... m "
+                    "past the line (JAX car): the rows get how many lap Aalborg and how many "
+                    "drive >= 3,000 m of Alpine-1 (0 = off)")
     ap.add_argument("--torcs-validate", action="store_true",
                     help="also drive the final actors greedily in real TORCS (Aalborg and "
                     "Alpine-1; needs python -m torcs_bridge.install)")
@@ -208,23 +212,37 @@ def nets(arg: str) -> tuple[tuple[int, ...], tuple[int, int]]:
     return (w, w), (w, w)
 
 
-def greedy(actors: Any, cfg: Any, track: str, env_kw: dict, max_steps: int = 10_000
-           ) -> dict[str, Any]:
+def greedy(actors: Any, cfg: Any, track: str, env_kw: dict, max_steps: int = 10_000,
+           offsets_m: Any = None) -> dict[str, Any]:
     """One greedy episode per actor from the start line of `track` on the JAX car.
 
     The JAX car is deterministic from the start line, so one episode is the policy's
     result. Returns per actor: distance (m), total reward, steps, lap (a whole lap before
     the episode ended), off-road share of the steps (|trackPos| > 1), mean, top and last
     speed (km/h; the last is the speed at which an ended episode ended).
+
+    ``offsets_m`` (K values): instead, one episode per actor from each of K starts at rest
+    that many metres past the line (arrays [N, K]): a policy's result from nearby starts,
+    where one rollout from the line is a single chaotic trajectory.
     """
     import jax
+    import jax.numpy as jnp
     import numpy as np
 
-    from sim_track.env import SimTrackEnv
+    from sim_track.env import SimTrackEnv, with_starts
 
     env = SimTrackEnv()
     params = env.default_params(track=track, max_steps=max_steps, **env_kw)
-    out = _rollout(env, cfg)(actors, params, max_steps)
+    if offsets_m is None:
+        out = _rollout(env, cfg)(actors, params, max_steps)
+    else:
+        k = len(offsets_m)
+        n = int(jax.tree_util.tree_leaves(actors)[0].shape[0])
+        params = with_starts(params, jnp.asarray(offsets_m, jnp.float32))
+        tiled = jax.tree_util.tree_map(lambda x: jnp.repeat(x, k, axis=0), actors)
+        out = _rollout(env, cfg, indexed=True)(tiled, params, max_steps,
+                                               jnp.tile(jnp.arange(k), n))
+        out = {key: v.reshape(n, k) for key, v in out.items()}
     out = {k: np.asarray(v) for k, v in jax.device_get(out).items()}
     steps = np.maximum(out["steps"], 1)
     return {"distance_m": out["distance"].astype(float), "reward": out["reward"].astype(float),
@@ -236,8 +254,9 @@ def greedy(actors: Any, cfg: Any, track: str, env_kw: dict, max_steps: int = 10_
 _ROLLOUTS: dict = {}
 
 
-def _rollout(env: Any, cfg: Any) -> Any:
-    """A jitted greedy rollout of N actors for at most max_steps steps (no auto-reset)."""
+def _rollout(env: Any, cfg: Any, indexed: bool = False) -> Any:
+    """A jitted greedy rollout of N actors for at most max_steps steps (no auto-reset);
+    ``indexed``: actor i starts at start ``start_idx[i]`` of the params' table."""
     import functools
 
     import jax
@@ -245,14 +264,17 @@ def _rollout(env: Any, cfg: Any) -> Any:
 
     from ddpg_jax.networks import actor_apply
 
-    if (env, cfg) in _ROLLOUTS:
-        return _ROLLOUTS[(env, cfg)]
+    if (env, cfg, indexed) in _ROLLOUTS:
+        return _ROLLOUTS[(env, cfg, indexed)]
 
     @functools.partial(jax.jit, static_argnums=2)
-    def run(actors: Any, params: Any, max_steps: int) -> dict:
+    def run(actors: Any, params: Any, max_steps: int, start_idx: Any = None) -> dict:
         n = jax.tree_util.tree_leaves(actors)[0].shape[0]
-        obs, st = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(0),
-                                                                          n), params)
+        if indexed:
+            obs, st = jax.vmap(env.reset_at, in_axes=(0, None))(start_idx, params)
+        else:
+            obs, st = jax.vmap(env.reset, in_axes=(0, None))(
+                jax.random.split(jax.random.key(0), n), params)
 
         def body(c: dict, _: Any) -> tuple[dict, None]:
             a = jax.vmap(actor_apply, in_axes=(0, 0, None))(actors, c["obs"], cfg)
@@ -277,8 +299,27 @@ def _rollout(env: Any, cfg: Any) -> Any:
         return {k: c[k] for k in ("distance", "reward", "steps", "offroad", "speed",
                                   "max_kmh", "end_kmh")}
 
-    _ROLLOUTS[(env, cfg)] = run
+    _ROLLOUTS[(env, cfg, indexed)] = run
     return run
+
+
+def start_offsets(k: int) -> list[float]:
+    """The K starts of the robust greedy figure: at rest, 0, 2, 4, ... m past the line."""
+    return [2.0 * i for i in range(k)]
+
+
+def greedy_from_starts(actors: Any, cfg: Any, env_kw: dict, k: int,
+                       max_steps: int = 10_000) -> list[dict]:
+    """Per actor, of K greedy episodes from the starts of :func:`start_offsets`: how many
+    lap Aalborg, how many drive >= 3,000 m of Alpine-1, and the metres of each."""
+    offs = start_offsets(k)
+    a = greedy(actors, cfg, "aalborg", env_kw, max_steps, offs)
+    b = greedy(actors, cfg, "alpine-1", env_kw, max_steps, offs)
+    return [{"starts": k, "aalborg_laps_of_starts": int(a["lap"][i].sum()),
+             "alpine_3000m_of_starts": int((b["distance_m"][i] >= ALPINE_BAR_M).sum()),
+             "aalborg_m_of_starts": [round(float(v)) for v in a["distance_m"][i]],
+             "alpine_m_of_starts": [round(float(v)) for v in b["distance_m"][i]]}
+            for i in range(a["lap"].shape[0])]
 
 
 def torcs_greedy(actors: Any, cfg: Any, track: str, env_kw: dict,
@@ -385,6 +426,8 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
         ev_b = greedy(st.learner.actor, cfg, "alpine-1", env_kw)
         strict = {} if not env_kw else (greedy(st.learner.actor, cfg, "aalborg", {}),
                                         greedy(st.learner.actor, cfg, "alpine-1", {}))
+        robust = (greedy_from_starts(st.learner.actor, cfg, env_kw, args.starts)
+                  if args.starts else [{}] * n)
         for i, (h, s) in enumerate(whales):
             dist = res["episode_distance"][i][res["episode_mask"][i]]
             runs.append({
@@ -407,6 +450,7 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
                     "paper_rules_aalborg_lap_completed": bool(strict[0]["lap"][i]),
                     "paper_rules_alpine_distance_m": round(float(
                         strict[1]["distance_m"][i]), 1)}),
+                **robust[i],
                 "max_training_distance_m": round(float(dist.max()) if dist.size else 0.0, 1),
                 "training_episodes": int(res["episodes"][i]),
                 "nets": args.nets, "tag": args.tag, "backend": args.backend,
@@ -557,6 +601,14 @@ def meets_bar(run: dict) -> bool:
         run.get("alpine_greedy_distance_m") or 0.0) >= ALPINE_BAR_M
 
 
+def starts_cell(rs: list[dict]) -> str:
+    """Each seed's laps of K starts ("3/8 / 0/8"), or - where not measured."""
+    if not any(r.get("starts") for r in rs):
+        return "-"
+    return " / ".join(f"{r['aalborg_laps_of_starts']}/{r['starts']}" if r.get("starts")
+                      else "-" for r in rs)
+
+
 def summary_markdown(runs: list[dict]) -> str:
     """One row per (impl, backend, nets, variant, hparams, steps): each seed's greedy metres."""
     def cell(rs: list[dict], key: str, lap_key: str | None = None) -> str:
@@ -577,8 +629,8 @@ def summary_markdown(runs: list[dict]) -> str:
         groups.setdefault(k, []).append(r)
     lines = ["| tag | impl | trained on | nets | variant | hparams | explore steps | steps | "
              "Aalborg greedy m (JAX car) | Alpine-1 greedy m (JAX car) | seeds at the bar | "
-             "Aalborg m (TORCS) | Alpine-1 m (TORCS) | max training episode m |",
-             "|---" * 14 + "|"]
+             "Aalborg m (TORCS) | Alpine-1 m (TORCS) | max training episode m | "
+             "laps of K starts (Aalborg) |", "|---" * 15 + "|"]
     for k, rs in sorted(groups.items(), key=lambda kv: tuple(str(x) for x in kv[0][:7])
                         + (kv[0][7],)):
         rs = sorted(rs, key=lambda r: r["seed"])
@@ -589,7 +641,7 @@ def summary_markdown(runs: list[dict]) -> str:
             cell(rs, "alpine_greedy_distance_m"), f"{bar} / {len(rs)}",
             cell(rs, "torcs_aalborg_greedy_distance_m", "torcs_aalborg_lap_completed"),
             cell(rs, "torcs_alpine_greedy_distance_m"),
-            cell(rs, "max_training_distance_m")]) + " |")
+            cell(rs, "max_training_distance_m"), starts_cell(rs)]) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -646,6 +698,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.random_start:
             raise SystemExit("--random-start: only with --backend jaxsim (TORCS starts on "
                              "the grid; variants with random starts train from the grid)")
+    if args.starts < 0:
+        raise SystemExit(f"--starts: a number of starts >= 0 (0 = off), got {args.starts}")
     if args.quick and args.hparams == "reference,paper_optimum":
         args.hparams = "reference"
     budgets = [int(b) for b in (args.budgets or ("10000,20000" if args.quick else

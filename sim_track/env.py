@@ -189,6 +189,10 @@ class SimTrackEnv:
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
         """Draw a start from the params' start table: (obs f32[29], state)."""
         k = jax.random.randint(key, (), 0, params.start_seg.shape[0])
+        return self.reset_at(k, params)
+
+    def reset_at(self, k: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
+        """Start k of the params' start table (e.g. to run a policy from chosen starts)."""
         return params.start_obs[k], _start_state(params, k)
 
     def step(self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams

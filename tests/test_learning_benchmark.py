@@ -9,6 +9,7 @@ def test_tiny_run_then_merge(tmp_path):
     out = tmp_path / "a.json"
     assert learning.main(["--quick", "--variants", "steer_free_preact_brake", "--budgets",
                           "1200", "--seeds", "1", "--save-agents", "--tag", "t",
+                          "--starts", "2",
                           "--out", str(out)]) == 0
     d = json.loads(out.read_text())
     (r,) = d["runs"]
@@ -19,6 +20,9 @@ def test_tiny_run_then_merge(tmp_path):
               "alpine_greedy_distance_m", "max_training_distance_m"):
         assert isinstance(r[k], float), k
     assert r["aalborg_max_kmh"] >= r["aalborg_end_kmh"] >= 0.0
+    assert r["starts"] == 2 and len(r["aalborg_m_of_starts"]) == 2
+    assert r["aalborg_laps_of_starts"] == sum(m >= learning.lap_m("aalborg")
+                                              for m in r["aalborg_m_of_starts"])
     assert (tmp_path / "a_steer_free_preact_brake_1200.agent.msgpack").stat().st_size > 1000
     assert not (tmp_path / "a.partial.json").exists()  # removed once the whole run is written
     merged = tmp_path / "m.json"

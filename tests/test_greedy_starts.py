@@ -1,0 +1,35 @@
+"""The robust greedy figure: K starts past the line, each driven, counted per start."""
+
+import json
+
+import numpy as np
+
+from benchmarks import greedy_starts, learning
+from ddpg_jax.checkpoint import load_agent
+
+AGENT = learning.RESULTS / "agents" / "learning_steercar_sfpb_pedal_275k.agent.msgpack"
+
+
+def test_starts_are_past_the_line_and_offset_zero_is_the_line_rollout():
+    assert learning.start_offsets(4) == [0.0, 2.0, 4.0, 6.0]
+    ag = load_agent(AGENT)
+    one = learning.greedy(ag.actor, ag.config, "aalborg", {}, 400)
+    k = learning.greedy(ag.actor, ag.config, "aalborg", {}, 400, [0.0, 2.0, 4.0])
+    assert k["distance_m"].shape == (3, 3)
+    np.testing.assert_allclose(k["distance_m"][:, 0], one["distance_m"], atol=0.5)
+    # a start 4 m down the road is another episode: not the same metres, but the same policy
+    assert not np.allclose(k["distance_m"][:, 2], k["distance_m"][:, 0], atol=1e-3)
+
+
+def test_counts_match_the_metres_and_the_table(tmp_path):
+    out = tmp_path / "g.json"
+    assert greedy_starts.main([str(AGENT), "--starts", "2", "--max-steps", "300",
+                               "--out", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["starts"] == 2 and len(d["agents"]) == 3
+    for r in d["agents"]:
+        assert len(r["aalborg_m_of_starts"]) == len(r["alpine_m_of_starts"]) == 2
+        # 300 steps (6 s) cannot lap 2.6 km or drive 3 km
+        assert r["aalborg_laps_of_starts"] == 0 and r["alpine_3000m_of_starts"] == 0
+        assert 0 < max(r["aalborg_m_of_starts"]) < 400
+    assert (tmp_path / "g.md").read_text().count(" 0 / 2 ") == 6
