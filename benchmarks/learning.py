@@ -118,6 +118,17 @@ VARIANTS: dict[str, tuple[dict, dict, int]] = {
     "sfpb_pedal_fly": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
                             pedal_head=True, **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}),
                        FLYING, 10_000),
+    # the pedals' N correlated over 25 steps (0.5 s; ddpg_jax.noise), the brake's sigma
+    # doubled (0.1) so that sustained braking is explored; steer noise white as before
+    "sfpb_corr": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
+                       noise_corr_steps=(0.0, 25.0, 25.0),
+                       **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0),
+                          "ou_sigma": (0.3, 0.1, 0.1)}), {}, 10_000),
+    # ... with the one tanh pedal
+    "sfpb_pedal_corr": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
+                             pedal_head=True, noise_corr_steps=(0.0, 25.0, 25.0),
+                             **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0),
+                                "ou_sigma": (0.3, 0.1, 0.1)}), {}, 10_000),
     # the annealed noise with brake bursts (ddpg_jax.noise; not in the reference code)
     "annealed_bursts": (dict(noise="annealed", brake_burst_rate=0.01, **TORCS_NOISE), {},
                         10_000),

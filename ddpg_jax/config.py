@@ -132,6 +132,7 @@ class DDPGConfig:
     brake_burst_rate: float = 0.0                   # annealed: P(a brake burst starts) * eps
     brake_burst_steps: int = 25                     # a burst's length (env steps)
     brake_burst: tuple[float, float, float] = (1.0, 0.5, 0.2)  # its (theta, mu, sigma)
+    noise_corr_steps: tuple[float, ...] | None = None  # annealed: N's correlation time
     actor_preact_penalty: float = 0.0               # actor loss + c mean(pre-activation^2)
     reward_scale: float = 1.0                       # rewards stored in the replay times this
     target_noise: float = 0.0                       # TD3 target smoothing (x half-range)
@@ -195,6 +196,15 @@ class DDPGConfig:
             bad("brake_burst_rate", "a probability in [0, 1]")
         if self.brake_burst_rate > 0.0 and self.noise != "annealed":
             bad("brake_burst_rate", "0 unless noise='annealed'")
+        if self.noise_corr_steps is not None:
+            c = tuple(self.noise_corr_steps)
+            if len(c) != len(self.actor_heads) or min(c) < 0.0:
+                bad("noise_corr_steps", f"None or {len(self.actor_heads)} correlation times "
+                    ">= 0 in env steps (0: white, the reference code's)")
+            if self.noise != "annealed":
+                bad("noise_corr_steps", "None unless noise='annealed'")
+            if self.brake_burst_rate > 0.0:
+                bad("noise_corr_steps", "None with brake bursts (both use the noise state)")
         if int(self.brake_burst_steps) < 1:
             bad("brake_burst_steps", "an integer >= 1")
         if not self.reward_scale > 0.0:

@@ -19,6 +19,12 @@ from 1 to 0 over ``DDPGConfig.explore_steps`` env steps of the whale (None: eps 
   eps`` per step a burst starts; for ``brake_burst_steps`` steps the brake is explored with
   (theta, mu, sigma) = ``brake_burst`` (default (1, 0.5, 0.2): about half brake for 0.5 s).
   The burst's countdown is the carried noise state's brake entry.
+  Correlated N (``noise_corr_steps``, per dimension; not in the reference code): the N(0, 1)
+  of the form above becomes an AR(1) process with unit variance and that correlation time
+  (env steps; rho = exp(-1 / T)), carried in the noise state and 0 at an episode's start:
+  at 50 Hz white noise on the pedals averages out within a few steps, so the car's speed
+  never explores; T = 25 (0.5 s) holds a pedal deviation long enough to change the speed
+  (the temporally correlated exploration that Lillicrap et al. chose OU for).
 - ``"none"``: the greedy actor.
 
 At eps = 0 every kind is the greedy policy, so a schedule that reaches 0 trains towards the
@@ -39,7 +45,8 @@ NOISE_KINDS = ("ou", "annealed", "none")
 def ou_reset(config: DDPGConfig) -> jax.Array:
     """Initial noise state: OU x_0 = mu (Algorithm 1, line 6: a fresh process per episode);
     with brake bursts, no burst running (the state's brake entry is the countdown)."""
-    if config.noise == "annealed" and config.brake_burst_rate > 0.0:
+    if config.noise == "annealed" and (config.brake_burst_rate > 0.0
+                                       or config.noise_corr_steps is not None):
         return jnp.zeros(config.action_dim, jnp.float32)
     return jnp.asarray(config.ou_mu, jnp.float32)
 
@@ -75,12 +82,23 @@ def _annealed_params(key: jax.Array, config: DDPGConfig) -> tuple[jax.Array, ...
     return theta, mu, sigma
 
 
-def annealed_noise(key: jax.Array, a: jax.Array, eps: jax.Array, config: DDPGConfig
-                   ) -> jax.Array:
-    """The reference code's noise eps (theta (mu - a) + sigma N(0, 1)) for actor output a."""
+def annealed_noise(key: jax.Array, a: jax.Array, eps: jax.Array, config: DDPGConfig,
+                   z: jax.Array | None = None) -> jax.Array:
+    """The reference code's noise eps (theta (mu - a) + sigma N(0, 1)) for actor output a;
+    ``z``: the N(0, 1) values to use (correlated noise) instead of fresh ones."""
     k_n, k_b = jax.random.split(key)
     theta, mu, sigma = _annealed_params(k_b, config)
-    return eps * (theta * (mu - a) + sigma * jax.random.normal(k_n, a.shape, jnp.float32))
+    z = jax.random.normal(k_n, a.shape, jnp.float32) if z is None else z
+    return eps * (theta * (mu - a) + sigma * z)
+
+
+def correlated_normal(key: jax.Array, z: jax.Array, config: DDPGConfig) -> jax.Array:
+    """One AR(1) step of unit stationary variance per dimension: rho z + sqrt(1 - rho^2) N;
+    rho = exp(-1 / T) for correlation time T (``noise_corr_steps``; T = 0: white)."""
+    t = jnp.asarray(config.noise_corr_steps, jnp.float32)
+    rho = jnp.where(t > 0.0, jnp.exp(-1.0 / jnp.maximum(t, 1e-6)), 0.0)
+    n = jax.random.normal(key, z.shape, jnp.float32)
+    return rho * z + jnp.sqrt(1.0 - rho * rho) * n
 
 
 def brake_bursts(key: jax.Array, a: jax.Array, n: jax.Array, state: jax.Array, eps: jax.Array,

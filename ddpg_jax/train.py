@@ -19,7 +19,14 @@ from ddpg_jax.config import DDPGConfig, HParams, bucket_of, check_hparams
 from ddpg_jax.env_api import BatchEnv
 from ddpg_jax.learner import Learner, all_finite, ddpg_update, learner_init
 from ddpg_jax.networks import Params, actor_apply
-from ddpg_jax.noise import annealed_noise, brake_bursts, explore_scale, ou_reset, ou_step
+from ddpg_jax.noise import (
+    annealed_noise,
+    brake_bursts,
+    correlated_normal,
+    explore_scale,
+    ou_reset,
+    ou_step,
+)
 from ddpg_jax.replay import Buffer, buffer_add, buffer_init, buffer_sample, buffer_sample_nstep
 
 STATUS_NAMES = ("ok", "diverged")
@@ -102,7 +109,11 @@ def explore_action(actor: Params, obs: jax.Array, noise: jax.Array, key: jax.Arr
             a = a + explore_scale(steps, config) * noise
     elif config.noise == "annealed":
         eps = explore_scale(steps, config)
-        n = annealed_noise(key, a, eps, config)
+        if config.noise_corr_steps is not None:
+            noise = correlated_normal(jax.random.fold_in(key, 3), noise, config)
+            n = annealed_noise(key, a, eps, config, noise)
+        else:
+            n = annealed_noise(key, a, eps, config)
         if config.brake_burst_rate > 0.0:
             n, noise = brake_bursts(jax.random.fold_in(key, 2), a, n, noise, eps, config)
         a = a + n

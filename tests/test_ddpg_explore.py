@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ddpg_jax import OU_TORCS, DDPGConfig
+from ddpg_jax import OU_TORCS, DDPGConfig, noise
 from ddpg_jax.networks import actor_apply, init_actor
 from ddpg_jax.noise import annealed_noise, behaviour_mean, explore_scale
 from ddpg_jax.train import explore_action
@@ -67,6 +67,35 @@ def test_stochastic_brake_rate_and_its_values():
     assert (off[:, 2] > 0.05).mean() < 0.004  # 0.00135 expected
 
 
+def test_correlated_noise_holds_a_pedal_deviation_and_stays_greedy_at_eps_zero():
+    cfg = ANNEALED.replace(noise_corr_steps=(0.0, 25.0, 25.0))
+    actor = init_actor(jax.random.PRNGKey(1), 29, cfg.replace(final_init=0.5))
+    obs = jax.random.normal(jax.random.PRNGKey(2), (29,))
+
+    def run(steps):
+        def body(z, k):
+            a, z = explore_action(actor, obs, z, k, cfg, steps)
+            return z, (a, z)
+        return jax.lax.scan(body, noise.ou_reset(cfg), jax.random.split(jax.random.key(0),
+                                                                          20_000))[1]
+
+    acts, z = (np.asarray(v) for v in jax.jit(run)(0))
+    assert np.all(z[0] != 0.0) and np.abs(z[0]).max() < 1.0  # starts from 0 at a reset
+    z = z[500:]
+    np.testing.assert_allclose(z.std(0), 1.0, atol=0.08)  # unit variance, every dimension
+    lag1 = [np.corrcoef(z[:-1, i], z[1:, i])[0, 1] for i in range(3)]
+    assert abs(lag1[0]) < 0.03  # T = 0: white, the reference code's
+    np.testing.assert_allclose(lag1[1:], np.exp(-1 / 25), atol=0.01)
+    # at eps 1 the accel is mu + sigma z (theta 1): 0.5 + 0.1 z, held for ~25 steps
+    np.testing.assert_allclose(acts[500:, 1], np.clip(0.5 + 0.1 * z[:, 1], 0, 1), atol=1e-5)
+    greedy = np.asarray(actor_apply(actor, obs, cfg))
+    at_end = np.asarray(jax.jit(run)(cfg.explore_steps)[0])
+    np.testing.assert_allclose(at_end, np.broadcast_to(np.clip(greedy, [-1, 0, 0], 1),
+                                                       at_end.shape), atol=1e-6)
+    # without it the annealed form is what it was (white N)
+    np.testing.assert_allclose(noise.ou_reset(ANNEALED), OU_TORCS["ou_mu"])
+
+
 def test_uniform_warmup_actions_cover_the_box_then_stop():
     cfg = ANNEALED.replace(warmup_actions="uniform")
     actor = init_actor(jax.random.PRNGKey(1), 29, cfg)
@@ -90,3 +119,9 @@ def test_bad_noise_options_name_the_field():
         DDPGConfig(**SMALL, explore_steps=0)
     with pytest.raises(ValueError, match="final_init"):
         DDPGConfig(**SMALL, final_init="big")
+    with pytest.raises(ValueError, match="noise_corr_steps.*3 correlation times"):
+        ANNEALED.replace(noise_corr_steps=(25.0, 25.0))
+    with pytest.raises(ValueError, match="noise_corr_steps.*noise='annealed'"):
+        DDPGConfig(**SMALL, noise="ou", noise_corr_steps=(0.0, 25.0, 25.0))
+    with pytest.raises(ValueError, match="noise_corr_steps.*brake bursts"):
+        ANNEALED.replace(noise_corr_steps=(0.0, 25.0, 25.0), brake_burst_rate=0.01)
