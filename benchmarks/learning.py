@@ -39,6 +39,13 @@ HPARAMS = {
     "reference": dict(actor_lr=1e-4, critic_lr=1e-3, gamma=0.99, tau=1e-3, batch_size=64),
     "paper_optimum": dict(actor_lr=7e-4, critic_lr=4.6e-3, gamma=0.96, tau=6.7e-3,
                           batch_size=50),
+    # the reference set with a longer horizon (the wide space's gamma reaches 0.999): at
+    # 0.99 what lies 2 s (100 steps) ahead weighs 0.37 and 10 s ahead 0.007; at 0.999, 0.90
+    # and 0.61
+    "reference_gamma_0.995": dict(actor_lr=1e-4, critic_lr=1e-3, gamma=0.995, tau=1e-3,
+                                  batch_size=64),
+    "reference_gamma_0.999": dict(actor_lr=1e-4, critic_lr=1e-3, gamma=0.999, tau=1e-3,
+                                  batch_size=64),
 }
 TORCS_NOISE = dict(ou_theta=(0.6, 1.0, 1.0), ou_mu=(0.0, 0.5, -0.1), ou_sigma=(0.3, 0.1, 0.05))
 FLYING = {"random_start": True, "start_speed_kmh": 150.0, "n_starts": 1024}
@@ -195,6 +202,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--flying-start", type=float, default=None, metavar="KMH",
                     help="training episodes start at one of 1,024 points of Aalborg, rolling "
                     "at 0..KMH km/h (JAX car only; greedy evaluation still from the line)")
+    ap.add_argument("--buffer", type=int, default=100_000, metavar="N",
+                    help="replay capacity per whale (default 100,000, the paper's)")
     ap.add_argument("--starts", type=int, default=0, metavar="K",
                     help="also drive each actor greedily from K starts at rest 0, 2, 4, ... m "
                     "past the line (JAX car): the rows get how many lap Aalborg and how many "
@@ -401,7 +410,7 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
     whales = [(h, s) for h in hp_names for s in range(args.first_seed, args.first_seed + seeds)]
     n = len(whales)
     cfg = ddpg_jax.DDPGConfig(
-        actor_hidden=actor_w, critic_hidden=critic_w, buffer_capacity=100_000,
+        actor_hidden=actor_w, critic_hidden=critic_w, buffer_capacity=args.buffer,
         max_batch_size=max(HPARAMS[h]["batch_size"] for h in hp_names), warmup_steps=1_000,
         n_episodes=None, total_steps=max(budgets), max_episode_steps=cap,
         max_recorded_episodes=5_000, chunk_steps=5_000,
@@ -466,6 +475,7 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
                 "training_episodes": int(res["episodes"][i]),
                 "nets": args.nets, "tag": args.tag, "backend": args.backend,
                 "config": {k: v for k, v in ddpg_kw.items()} | env_kw | {
+                    "buffer_capacity": args.buffer,
                     "episode_cap": cap, "random_start": random_start, **starts},
             })
             r = runs[-1]

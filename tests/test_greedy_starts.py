@@ -33,3 +33,21 @@ def test_counts_match_the_metres_and_the_table(tmp_path):
         assert r["aalborg_laps_of_starts"] == 0 and r["alpine_3000m_of_starts"] == 0
         assert 0 < max(r["aalborg_m_of_starts"]) < 400
     assert (tmp_path / "g.md").read_text().count(" 0 / 2 ") == 6
+
+
+def test_arrival_speed_drives_each_speed_and_ranks_q_against_the_return(tmp_path):
+    from benchmarks import arrival_speed
+
+    assert arrival_speed.spearman(np.array([1.0, 2.0, 3.0]), np.array([10.0, 30.0, 20.0])) \
+        == 0.5
+    out = tmp_path / "a.json"
+    assert arrival_speed.main([str(AGENT), "--quick", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["agents"]
+    assert len(rows) == 3 and all(r["speeds_kmh"] == [40, 80, 120] for r in rows)
+    for r in rows:
+        assert len(r["q"]) == len(r["return"]) == len(r["metres"]) == 3
+        assert r["q_best_kmh"] in (40, 80, 120) and -1.0 <= r["spearman_q_return"] <= 1.0
+    # whale 0 never brakes: from 40 km/h it gets round the first corner (~60 m ahead),
+    # from 120 km/h it leaves the road there; whale 2 brakes and gets round from both
+    assert rows[0]["metres"][0] > 150 > 100 > rows[0]["metres"][2]
+    assert min(rows[2]["metres"]) > 150
