@@ -38,6 +38,16 @@ def agent_files(given: list, quick: bool, max_steps: int | None) -> tuple[list[P
     return (files[:1] if quick else files), max_steps or (2_000 if quick else 10_000)
 
 
+def write_results(out: Path, payload: dict, title: str, table: str) -> None:
+    """A saved-agents benchmark's JSON (``payload``) and its table as ``.md`` under
+    ``# title``; prints the table and where both went."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(payload, indent=1) + "\n")
+    out.with_suffix(".md").write_text(f"# {title}\n\n" + table)
+    print(table)
+    print(f"wrote {out} and {out.with_suffix('.md')}")
+
+
 def drive(path: Path, max_steps: int) -> list[dict]:
     """Every whale of one agent file on both tracks and both backends."""
     from ddpg_jax.checkpoint import load_agent
@@ -92,16 +102,11 @@ def main(argv: list[str] | None = None) -> int:
     files, max_steps = agent_files(args.agents, args.quick, args.max_steps)
     t0 = time.perf_counter()
     rows = [r for f in files for r in drive(f, max_steps)]
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({
+    write_results(Path(args.out), {
         "benchmark": "agent_transfer", "quick": args.quick, "agents": rows,
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
-        "wall_s": round(time.perf_counter() - t0, 1)}, indent=1) + "\n")
-    table = markdown(rows)
-    out.with_suffix(".md").write_text("# Saved agents, greedy, on both backends\n\n" + table)
-    print(table)
-    print(f"wrote {out} and {out.with_suffix('.md')}")
+        "wall_s": round(time.perf_counter() - t0, 1)},
+        "Saved agents, greedy, on both backends", markdown(rows))
     return 0
 
 

@@ -20,21 +20,21 @@ from __future__ import annotations
 import argparse
 import datetime
 import functools
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from benchmarks.agent_transfer import agent_files
+from benchmarks.agent_transfer import agent_files, write_results
 
 RESULTS = Path(__file__).parent / "results"
 SPEEDS_KMH = (40, 50, 60, 70, 80, 90, 100, 110, 120, 130)
 MAX_STEPS = 1_500  # 30 s: gamma^1500 < 1e-6 for gamma 0.99
+ROUND_M = 100.0  # from --at 130 m, metres driven beyond which the car got round the corner
 
 
 @functools.cache
-def _drive(cfg: Any, n_speeds: int) -> Any:
+def _drive(cfg: Any) -> Any:
     """Jitted: N actors x S flying starts (params' table), greedy; (Q, return, metres)."""
     import jax
     import jax.numpy as jnp
@@ -85,7 +85,7 @@ def speed_rows(path: Path, at_m: float, speeds: tuple[int, ...]) -> list[dict]:
     kmh = np.asarray(speeds, np.float32)
     params = with_starts(params, jnp.full(len(kmh), at_m, jnp.float32), jnp.asarray(kmh / 3.6))
     q, ret, dist = (np.asarray(v, np.float64) for v in jax.device_get(
-        _drive(ag.config, len(kmh))(ag.actor, ag.critic, ag.hp.gamma,
+        _drive(ag.config)(ag.actor, ag.critic, ag.hp.gamma,
                                     jnp.arange(len(kmh)), params)))
     rows = []
     for i in range(q.shape[0]):
@@ -103,6 +103,22 @@ def speed_rows(path: Path, at_m: float, speeds: tuple[int, ...]) -> list[dict]:
     return rows
 
 
+def summary(rows: list[dict]) -> dict:
+    """Over the whales that get round the corner from some speeds and not from others
+    (metres > ``ROUND_M``): how many have their best return, and their critic's best Q, at
+    a speed that does not get round; and the median rank correlation over all whales."""
+    mixed = [r for r in rows if min(r["metres"]) <= ROUND_M < max(r["metres"])]
+
+    def off(r: dict, key: str) -> bool:
+        return r["metres"][r["speeds_kmh"].index(r[key])] <= ROUND_M
+
+    return {"round_m": ROUND_M, "whales": len(rows), "mixed_whales": len(mixed),
+            "return_best_off_road": sum(off(r, "return_best_kmh") for r in mixed),
+            "q_best_off_road": sum(off(r, "q_best_kmh") for r in mixed),
+            "median_spearman": round(float(np.median([r["spearman_q_return"] for r in rows])),
+                                     3) if rows else None}
+
+
 def markdown(rows: list[dict]) -> str:
     """One line per whale: preferred speeds, rank correlation, metres per speed."""
     if not rows:
@@ -115,6 +131,12 @@ def markdown(rows: list[dict]) -> str:
         lines.append(f"| {r['file']} | {r['whale']} | {r['q_best_kmh']} | "
                      f"{r['return_best_kmh']} | {r['spearman_q_return']:+.2f} | "
                      + ", ".join(f"{m:,}" for m in r["metres"]) + " |")
+    s = summary(rows)
+    lines += ["", f"Of {s['whales']} whales, {s['mixed_whales']} get round the corner (more "
+              f"than {s['round_m']:.0f} m) from some speeds only; of those, the best return "
+              f"is at a speed that does not for {s['return_best_off_road']}, the critic's "
+              f"best Q for {s['q_best_off_road']}. Median rank correlation "
+              f"{s['median_spearman']:+.2f}."]
     return "\n".join(lines) + "\n"
 
 
@@ -135,17 +157,12 @@ def main(argv: list[str] | None = None) -> int:
     speeds = (40, 80, 120) if args.quick else SPEEDS_KMH
     t0 = datetime.datetime.now()
     rows = [r for f in files for r in speed_rows(f, args.at, speeds)]
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({
-        "benchmark": "arrival_speed", "quick": args.quick, "at_m": args.at, "agents": rows,
-        "date": t0.isoformat(timespec="seconds"),
-        "wall_s": round((datetime.datetime.now() - t0).total_seconds(), 1)}, indent=1) + "\n")
-    table = markdown(rows)
-    out.with_suffix(".md").write_text(
-        f"# The critic and the arrival speed: {args.at:.0f} m past Aalborg's line\n\n" + table)
-    print(table)
-    print(f"wrote {out} and {out.with_suffix('.md')}")
+    write_results(Path(args.out), {
+        "benchmark": "arrival_speed", "quick": args.quick, "at_m": args.at,
+        "summary": summary(rows), "agents": rows, "date": t0.isoformat(timespec="seconds"),
+        "wall_s": round((datetime.datetime.now() - t0).total_seconds(), 1)},
+        f"The critic and the arrival speed: {args.at:.0f} m past Aalborg's line",
+        markdown(rows))
     return 0
 
 

@@ -16,11 +16,10 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import time
 from pathlib import Path
 
-from benchmarks.agent_transfer import agent_files
+from benchmarks.agent_transfer import agent_files, write_results
 from benchmarks.learning import greedy_from_starts
 
 RESULTS = Path(__file__).parent / "results"
@@ -73,17 +72,12 @@ def main(argv: list[str] | None = None) -> int:
     files, max_steps = agent_files(args.agents, args.quick, args.max_steps)
     t0 = time.perf_counter()
     rows = [r for f in files for r in drive(f, k, max_steps)]
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({
+    write_results(Path(args.out), {
         "benchmark": "greedy_starts", "quick": args.quick, "starts": k, "agents": rows,
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
-        "wall_s": round(time.perf_counter() - t0, 1)}, indent=1) + "\n")
-    table = markdown(rows)
-    out.with_suffix(".md").write_text(
-        f"# Saved agents, greedy from {k} starts 0, 2, ... m past the line (JAX car)\n\n" + table)
-    print(table)
-    print(f"wrote {out} and {out.with_suffix('.md')}")
+        "wall_s": round(time.perf_counter() - t0, 1)},
+        f"Saved agents, greedy from {k} starts 0, 2, ... m past the line (JAX car)",
+        markdown(rows))
     return 0
 
 

@@ -48,7 +48,7 @@ HPARAMS = {
                                   batch_size=64),
 }
 TORCS_NOISE = dict(ou_theta=(0.6, 1.0, 1.0), ou_mu=(0.0, 0.5, -0.1), ou_sigma=(0.3, 0.1, 0.05))
-FLYING = {"random_start": True, "start_speed_kmh": 150.0, "n_starts": 1024}
+FLYING = {"flying_start_kmh": 150.0}  # sim_track.env.flying_starts
 # name -> (DDPGConfig fields, env default_params fields, training episode cap)
 VARIANTS: dict[str, tuple[dict, dict, int]] = {
     # the pipeline's noise before issue 16: an OU state with the TORCS means added to the
@@ -372,14 +372,17 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
     import ddpg_jax
     from ddpg_jax import HParams
     from ddpg_jax.env_api import vmap_env
-    from sim_track.env import SimTrackEnv
+    from sim_track.env import SimTrackEnv, flying_starts
 
     ddpg_kw, env_kw, cap = VARIANTS[name]
     ddpg_kw, env_kw = dict(ddpg_kw), dict(env_kw)
     random_start = bool(env_kw.pop("random_start", False) or args.random_start)
-    starts = {k: env_kw.pop(k) for k in ("start_speed_kmh", "n_starts") if k in env_kw}
-    if args.flying_start is not None:
-        random_start, starts = True, {"start_speed_kmh": args.flying_start, "n_starts": 1024}
+    fly = env_kw.pop("flying_start_kmh", None)
+    fly = args.flying_start if args.flying_start is not None else fly
+    starts = {}
+    if fly is not None:
+        starts = flying_starts(fly)
+        random_start = starts.pop("random_start")
     if args.backend == "torcs":
         random_start, starts = False, {}  # TORCS starts on the grid
     if ddpg_kw.get("noise") != "ou" or ddpg_kw.get("explore_steps") or args.explore_steps:

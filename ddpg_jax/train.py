@@ -111,9 +111,8 @@ def explore_action(actor: Params, obs: jax.Array, noise: jax.Array, key: jax.Arr
         eps = explore_scale(steps, config)
         if config.noise_corr_steps is not None:
             noise = correlated_normal(jax.random.fold_in(key, 3), noise, config)
-            n = annealed_noise(key, a, eps, config, noise)
-        else:
-            n = annealed_noise(key, a, eps, config)
+        n = annealed_noise(key, a, eps, config,
+                           noise if config.noise_corr_steps is not None else None)
         if config.brake_burst_rate > 0.0:
             n, noise = brake_bursts(jax.random.fold_in(key, 2), a, n, noise, eps, config)
         a = a + n

@@ -46,6 +46,13 @@ from sim_track.tracks import Track, load_track, pad_track
 
 MS_TO_KMH = 3.6
 GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0  # the flying starts' speed sequence
+FLYING_N_STARTS = 1024  # start points of flying starts (Aalborg: one per 2.5 m)
+
+
+def flying_starts(start_speed_kmh: float) -> dict[str, Any]:
+    """``default_params`` keywords for flying training starts at 0..start_speed_kmh km/h."""
+    return {"random_start": True, "start_speed_kmh": start_speed_kmh,
+            "n_starts": FLYING_N_STARTS}
 
 
 @struct.dataclass
@@ -266,4 +273,4 @@ def lap_length(params: EnvParams) -> float:
 
 
 __all__ = ["EnvParams", "EnvState", "SimTrackEnv", "Sensors", "read_sensors", "sensors_obs",
-           "stack_params", "with_starts", "lap_length"]
+           "stack_params", "with_starts", "flying_starts", "lap_length"]

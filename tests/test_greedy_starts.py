@@ -51,3 +51,18 @@ def test_arrival_speed_drives_each_speed_and_ranks_q_against_the_return(tmp_path
     # from 120 km/h it leaves the road there; whale 2 brakes and gets round from both
     assert rows[0]["metres"][0] > 150 > 100 > rows[0]["metres"][2]
     assert min(rows[2]["metres"]) > 150
+
+
+def test_arrival_summary_counts_the_whales_that_prefer_leaving_the_road():
+    from benchmarks.arrival_speed import summary
+
+    base = {"speeds_kmh": [40, 80, 120]}
+    rows = [dict(base, metres=[300, 250, 60], return_best_kmh=120, q_best_kmh=80,
+                 spearman_q_return=0.5),  # mixed: return prefers the crash, Q does not
+            dict(base, metres=[300, 60, 60], return_best_kmh=40, q_best_kmh=120,
+                 spearman_q_return=-0.5),  # mixed: Q prefers the crash
+            dict(base, metres=[60, 60, 60], return_best_kmh=120, q_best_kmh=120,
+                 spearman_q_return=1.0)]  # never round: not counted
+    s = summary(rows)
+    assert (s["whales"], s["mixed_whales"], s["return_best_off_road"],
+            s["q_best_off_road"], s["median_spearman"]) == (3, 2, 1, 1, 0.5)

@@ -218,8 +218,9 @@ class Engine:
         random = self.cfg.random_start if purpose == "train" else self.cfg.val_random_start
         extra = {"random_start": True} if random else {}
         if purpose == "train" and self.cfg.start_speed_kmh > 0:
-            extra = {"random_start": True, "start_speed_kmh": self.cfg.start_speed_kmh,
-                     "n_starts": 1024}
+            from sim_track.env import flying_starts
+
+            extra = flying_starts(self.cfg.start_speed_kmh)
         if self.cfg.episode_rules != "paper" or self.cfg.no_progress_steps >= 0:
             extra.update(env_rules(self.cfg))  # (custom factories need not know rules)
         benv, params = factory(track, max_steps, n, purpose, **extra)
