@@ -136,6 +136,17 @@ VARIANTS: dict[str, tuple[dict, dict, int]] = {
                              pedal_head=True, noise_corr_steps=(0.0, 25.0, 25.0),
                              **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0),
                                 "ou_sigma": (0.3, 0.1, 0.1)}), {}, 10_000),
+    # steer_free_preact_brake under the reference code's rules: off the road does not end
+    # the episode (the JAX car's verge to the barrier stand-in, Eq. 15's -Vx|trackPos| makes
+    # it cost), no progress for 100 steps does (as "paper"); greedy figures under both
+    "sfpb_ref_rules": (dict(noise="annealed", actor_preact_penalty=1.0, stochastic_brake=0.1,
+                            **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}),
+                       {"rules": "reference", "no_progress_steps": 100}, 10_000),
+    # ... with the one tanh pedal
+    "sfpb_pedal_ref_rules": (dict(noise="annealed", actor_preact_penalty=1.0,
+                                  stochastic_brake=0.1, pedal_head=True,
+                                  **{**TORCS_NOISE, "ou_theta": (0.0, 1.0, 1.0)}),
+                             {"rules": "reference", "no_progress_steps": 100}, 10_000),
     # the annealed noise with brake bursts (ddpg_jax.noise; not in the reference code)
     "annealed_bursts": (dict(noise="annealed", brake_burst_rate=0.01, **TORCS_NOISE), {},
                         10_000),
@@ -207,7 +218,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--starts", type=int, default=0, metavar="K",
                     help="also drive each actor greedily from K starts at rest 0, 2, 4, ... m "
                     "past the line (JAX car): the rows get how many lap Aalborg and how many "
-                    "drive >= 3,000 m of Alpine-1 (0 = off)")
+                    "drive >= 3,000 m of Alpine-1, under the paper's rules whatever the variant's "
+                    "(0 = off)")
     ap.add_argument("--torcs-validate", action="store_true",
                     help="also drive the final actors greedily in real TORCS (Aalborg and "
                     "Alpine-1; needs python -m torcs_bridge.install)")
@@ -449,7 +461,7 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
         ev_b = greedy(st.learner.actor, cfg, "alpine-1", env_kw)
         strict = {} if not env_kw else (greedy(st.learner.actor, cfg, "aalborg", {}),
                                         greedy(st.learner.actor, cfg, "alpine-1", {}))
-        robust = (greedy_from_starts(st.learner.actor, cfg, env_kw, args.starts)
+        robust = (greedy_from_starts(st.learner.actor, cfg, {}, args.starts)
                   if args.starts else [{}] * n)
         for i, (h, s) in enumerate(whales):
             dist = res["episode_distance"][i][res["episode_mask"][i]]
@@ -620,7 +632,12 @@ ALPINE_BAR_M = 3_000.0  # issue 16's acceptance: a greedy lap of Aalborg and 3,0
 
 
 def meets_bar(run: dict) -> bool:
-    """A whole greedy lap of Aalborg and at least 3,000 m of Alpine-1, on the JAX car."""
+    """A whole greedy lap of Aalborg and at least 3,000 m of Alpine-1, on the JAX car,
+    under the paper's rules (off the road ends the episode) where a run also has greedy
+    figures under its variant's own rules."""
+    if "paper_rules_aalborg_lap_completed" in run:
+        return bool(run["paper_rules_aalborg_lap_completed"]) and (
+            run.get("paper_rules_alpine_distance_m") or 0.0) >= ALPINE_BAR_M
     return bool(run.get("aalborg_lap_completed")) and (
         run.get("alpine_greedy_distance_m") or 0.0) >= ALPINE_BAR_M
 

@@ -48,3 +48,16 @@ def test_the_bar_needs_a_lap_and_3000_m_of_alpine_and_the_table_counts_it():
     assert "| 1 / 3 |" in row and row.startswith("| t |")
     other = [dict(r, tag="u") for r in runs]  # another tag: its own row
     assert len(learning.summary_markdown(runs + other).splitlines()) == 4
+
+
+def test_the_bar_uses_the_paper_rules_figures_where_a_run_has_them():
+    base = dict(impl="ddpg_jax", variant="v", hparams="reference", steps=100, seed=0,
+                aalborg_lap_completed=True, alpine_greedy_distance_m=5000.0)
+    # a lap under the variant's own rules (over the verge) that the paper's rules end early
+    assert not learning.meets_bar(dict(base, paper_rules_aalborg_lap_completed=False,
+                                       paper_rules_alpine_distance_m=5000.0))
+    assert not learning.meets_bar(dict(base, paper_rules_aalborg_lap_completed=True,
+                                       paper_rules_alpine_distance_m=2000.0))
+    assert learning.meets_bar(dict(base, aalborg_lap_completed=False,
+                                   paper_rules_aalborg_lap_completed=True,
+                                   paper_rules_alpine_distance_m=3000.0))
