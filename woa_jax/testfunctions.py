@@ -279,3 +279,102 @@ def get(name: str) -> TestFunction:
     if name not in FUNCTIONS:
         raise ValueError(f"unknown test function {name!r}; allowed: {list(FUNCTIONS)}")
     return FUNCTIONS[name]
+
+
+# Shifted and rotated F1-F13 (CEC style): the optimum moved to a random point of the box.
+
+ARGMIN = {"F5": 1.0, "F6": -0.5, "F12": -1.0, "F13": 1.0}  # the rest: the origin
+SHIFTABLE = tuple(f"F{i}" for i in range(1, 14) if i != 8)
+NOT_SHIFTABLE = {
+    "F8": "its minimum (420.97 per coordinate, near the upper bound) is the box's only: "
+          "outside [-500, 500] the function is unbounded below, so a shift would move lower "
+          "values into the box",
+}
+SHIFT_MARGIN = 0.1  # the optimum is drawn in the inner 80 % of each range (as CEC 2013)
+
+
+@dataclass(frozen=True)
+class ShiftedFunction:
+    """`base` evaluated at z = R (x - shift) + argmin: its optimum moved to x = `shift`.
+
+    Its minimum value is the base function's (`optimum`), reached at `shift`; with a
+    rotation R (orthogonal, Haar-random) the function is no longer separable. The box,
+    dimension and noise are the base function's.
+    """
+
+    base: TestFunction
+    shift: np.ndarray  # f64[D]: where the optimum lies (inside the box)
+    rotation: np.ndarray | None  # f64[D, D] orthogonal, or None (shift only)
+
+    __test__ = False
+
+    @property
+    def name(self) -> str:
+        """E.g. "F9-shifted" or "F9-shifted-rotated"."""
+        return self.base.name + ("-shifted-rotated" if self.rotation is not None else "-shifted")
+
+    @property
+    def lower(self) -> tuple[float, ...]:
+        """The base function's lower bounds."""
+        return self.base.lower
+
+    @property
+    def upper(self) -> tuple[float, ...]:
+        """The base function's upper bounds."""
+        return self.base.upper
+
+    @property
+    def optimum(self) -> float:
+        """The minimum value (the base function's), at x = shift."""
+        return self.base.optimum
+
+    @property
+    def dim(self) -> int:
+        """Number of dimensions."""
+        return self.base.dim
+
+    @property
+    def noisy(self) -> bool:
+        """True for F7 (needs a key)."""
+        return self.base.noisy
+
+    def __call__(self, x, key: jax.Array | None = None):
+        """Evaluate at x [..., D] (a key for the noisy F7)."""
+        return shifted_eval(self.base, x, self.shift, self.rotation, key)
+
+
+def shifted_eval(base: TestFunction, x, shift, rotation=None, key: jax.Array | None = None):
+    """`base` at z = rotation @ (x - shift) + argmin (rotation None: the identity); jittable."""
+    y = x - jnp.asarray(shift, x.dtype)
+    if rotation is not None:
+        y = y @ jnp.asarray(rotation, x.dtype).T
+    return base(y + ARGMIN.get(base.name, 0.0), key)
+
+
+def random_rotation(rng: np.random.Generator, d: int) -> np.ndarray:
+    """A Haar-random orthogonal [d, d] matrix (QR of a Gaussian matrix, signs fixed)."""
+    q, r = np.linalg.qr(rng.standard_normal((d, d)))
+    return q * np.sign(np.diag(r))
+
+
+def shifted(name: str, seed: int, rotate: bool = True) -> ShiftedFunction:
+    """F`name` with its optimum at a random point of the box's inner 80 % (one per seed).
+
+    The optimum and the rotation are drawn from NumPy's generator seeded with (14, seed),
+    so a seed gives the same problem everywhere.
+
+    Raises:
+        ValueError: a name outside SHIFTABLE (the message says why F8 and F14-F23 are).
+    """
+    if name in NOT_SHIFTABLE:
+        raise ValueError(f"{name} has no shifted form: {NOT_SHIFTABLE[name]}")
+    if name not in SHIFTABLE:
+        raise ValueError(f"shifted functions exist for {list(SHIFTABLE)} (the 30-D F1-F13 "
+                         f"but F8), got {name!r}")
+    base = get(name)
+    rng = np.random.default_rng([14, int(seed)])
+    lo, hi = np.asarray(base.lower), np.asarray(base.upper)
+    w = hi - lo
+    shift = rng.uniform(lo + SHIFT_MARGIN * w, hi - SHIFT_MARGIN * w)
+    rotation = random_rotation(rng, base.dim) if rotate else None
+    return ShiftedFunction(base, shift, rotation)
