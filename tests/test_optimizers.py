@@ -1,4 +1,4 @@
-"""The baselines of --optimizer (random, PSO, TPE) next to WOA: budget, bounds, seeds, resume."""
+"""The baselines of --optimizer (random, PSO, TPE, CMA-ES) next to WOA: budget, seeds, resume."""
 
 import warnings
 
@@ -81,7 +81,7 @@ def test_woa_adapter_is_optimize():
     np.testing.assert_array_equal(np.stack(xs), run("woa", seed=2).history.positions)
 
 
-@pytest.mark.parametrize("name", ["random", "pso", "tpe"])
+@pytest.mark.parametrize("name", ["random", "pso", "tpe", "cma_es"])
 def test_kill_and_resume_equals_uninterrupted(name, tmp_path):
     full = run(name, seed=5)
     with pytest.raises(KeyboardInterrupt):
@@ -100,7 +100,7 @@ def test_resume_with_another_optimizer_is_refused(tmp_path):
         run("tpe", run_dir=tmp_path)
 
 
-@pytest.mark.parametrize("name", ["random", "pso", "tpe"])
+@pytest.mark.parametrize("name", ["random", "pso", "tpe", "cma_es"])
 def test_nan_is_never_the_leader(name):
     def fitness(values):
         x = np.asarray(values["x"])
@@ -128,3 +128,34 @@ def test_tpe_learns_on_a_smooth_function():
                  optimizer="tpe")
     assert r.history.leader_fitness[-1] > r.history.leader_fitness[0]
     assert np.nanmean(r.history.fitness[-2:]) > np.nanmean(r.history.fitness[0])
+
+
+def test_cma_es_learns_on_a_smooth_function():
+    """CMA-ES beats its own random start and moves its mean (tell reaches evosax)."""
+    r = optimize(Counting(), SPACE, n_whales=8, n_iterations=12, seed=0, backend="host",
+                 optimizer="cma_es")
+    assert r.history.leader_fitness[-1] > r.history.leader_fitness[0]
+    assert np.nanmean(r.history.fitness[-3:]) > np.nanmean(r.history.fitness[0])
+    assert r.best["x"] == pytest.approx(1.0, abs=1.0)
+
+
+def test_cma_es_settings_and_refusals():
+    opt = optimizers.make_optimizer("cma_es", n_dims=3, n_whales=N, n_iterations=T, seed=0,
+                                    maximize=False)
+    assert float(opt.params.std_init) == optimizers.CMAES.STD_INIT
+    x0 = opt.ask(0)
+    opt.tell(0, x0, np.arange(N, dtype=np.float32))  # whale i has rank i
+    # the mean moves from the centre to the weighted mean of the better half (Hansen Eq. 41-42)
+    w = np.asarray(opt.params.weights[: N // 2])
+    np.testing.assert_allclose(np.asarray(opt.state.mean),
+                               0.5 + w @ (x0[: N // 2] - 0.5), rtol=1e-5)
+    with pytest.raises(ValueError, match="cma_es' needs n_whales >= 2"):
+        optimizers.make_optimizer("cma_es", n_dims=3, n_whales=1, n_iterations=T, seed=0)
+
+
+def test_evosax_objects_are_shared_between_runs():
+    """One evosax object per (algorithm, N, D): a second run compiles nothing new."""
+    a = optimizers.make_optimizer("pso", n_dims=3, n_whales=N, n_iterations=T, seed=0)
+    b = optimizers.make_optimizer("pso", n_dims=3, n_whales=N, n_iterations=T, seed=1)
+    c = optimizers.make_optimizer("cma_es", n_dims=3, n_whales=N, n_iterations=T, seed=1)
+    assert a.pso is b.pso and c.es is not a.pso

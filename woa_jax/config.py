@@ -118,9 +118,9 @@ HELP = {
     "val_track": "validation track (paper: alpine-1); a shipped name or a track XML path",
     "space": "search space: wide (default: holds the reference and the paper's optimum) | "
     "paper (Table 2 exactly)",
-    "optimizer": "woa (default, the paper) | random | pso (evosax) | tpe (Optuna): the search, "
-    "with the same budget (n_whales trainings per iteration, n_iterations iterations); pso and "
-    'tpe need pip install ".[hpo]"',
+    "optimizer": "woa (default, the paper) | random | pso (evosax) | tpe (Optuna) | cma_es "
+    "(evosax): the search, with the same budget (n_whales trainings per iteration, "
+    'n_iterations iterations); pso, tpe and cma_es need pip install ".[hpo]"',
     "n_whales": "WOA population size (paper: 8); the trainings per iteration of any optimizer",
     "n_iterations": "WOA iterations (paper: 10)",
     "episodes": "training episodes per whale (paper: 2000)",

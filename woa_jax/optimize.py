@@ -364,7 +364,8 @@ def optimize(
             evaluation and tell, before its checkpoint is written (so after a kill it may be
             called again for the same t on resume: write idempotently).
         optimizer: "woa" (default) or a baseline with the same budget (N points per
-            iteration, T iterations): "random", "pso" (evosax), "tpe" (Optuna); see
+            iteration, T iterations): "random", "pso" (evosax), "tpe" (Optuna), "cma_es"
+            (evosax); see
             `woa_jax.optimizers`. The baselines run on the host path (`backend` "auto" or
             "host") and resume by replaying their saved iterations.
 

@@ -7,6 +7,10 @@ so each makes exactly N * T fitness evaluations: budgets are equal by constructi
 - ``random``: uniform points in the box, N per iteration.
 - ``pso``: evosax's `PSO` (Kennedy & Eberhart; evosax's default coefficients), asked
   points clipped to the box before they are evaluated and told.
+- ``cma_es``: evosax's `CMA_ES` (Hansen's defaults for the population size N), started at
+  the box centre with step size 0.25 (a quarter of the box's width); asked points clipped to
+  the box before they are evaluated, and the clipped points told (repair). Iteration 0
+  is told the shared initial population (like PSO's). NaN and inf are told as NaN.
 - ``tpe``: Optuna's `TPESampler` through `study.ask` / `study.tell`, N trials asked per
   iteration (``constant_liar`` so that a batch spreads out).
 
@@ -20,6 +24,7 @@ evosax and Optuna are optional (``pip install ".[hpo]"``), imported only when ch
 
 from __future__ import annotations
 
+import functools
 from typing import Protocol
 
 import jax
@@ -28,7 +33,7 @@ import numpy as np
 
 from woa_jax import woa
 
-OPTIMIZERS = ("woa", "random", "pso", "tpe")
+OPTIMIZERS = ("woa", "random", "pso", "tpe", "cma_es")
 HPO_INSTALL = 'pip install ".[hpo]"'
 
 
@@ -121,8 +126,7 @@ class PSO:
 
     def __init__(self, n_dims: int, n_whales: int, n_iterations: int, seed: int,
                  maximize: bool = True):
-        evosax_pso = _import("evosax.algorithms", "PSO")
-        self.pso = evosax_pso(population_size=n_whales, solution=jnp.zeros(n_dims))
+        self.pso = _evosax("PSO", n_whales, n_dims)
         self.params = self.pso.default_params
         self.n, self.d, self.seed, self.maximize = n_whales, n_dims, seed, maximize
         self.loop_key = seed_keys(seed)[1]
@@ -143,6 +147,39 @@ class PSO:
             self.state = self.pso.init(ask_key, xj, s, self.params)
         else:
             self.state, _ = self.pso.tell(tell_key, xj, s, self.state, self.params)
+
+
+class CMAES:
+    """evosax's CMA-ES on the box (minimising the score): mean 0.5, step 0.25, clipped asks."""
+
+    name = "cma_es"
+    STD_INIT = 0.25
+
+    def __init__(self, n_dims: int, n_whales: int, n_iterations: int, seed: int,
+                 maximize: bool = True):
+        if n_whales < 2:
+            raise ValueError(f"optimizer 'cma_es' needs n_whales >= 2, got {n_whales}")
+        self.es = _evosax("CMA_ES", n_whales, n_dims)
+        self.params = self.es.default_params.replace(std_init=jnp.float32(self.STD_INIT))
+        self.n, self.d, self.seed, self.maximize = n_whales, n_dims, seed, maximize
+        self.loop_key = seed_keys(seed)[1]
+        self.state = None
+
+    def ask(self, t: int) -> np.ndarray:
+        if t == 0:
+            return initial_population(self.seed, self.n, self.d)
+        ask_key, _, _ = iteration_keys(self.loop_key, t)
+        x, self.state = self.es.ask(ask_key, self.state, self.params)
+        return np.clip(np.asarray(x, np.float32), 0.0, 1.0)
+
+    def tell(self, t: int, x: np.ndarray, fitness: np.ndarray) -> None:
+        ask_key, tell_key, _ = iteration_keys(self.loop_key, t)
+        s = score(fitness, self.maximize)
+        s = jnp.asarray(np.where(np.isinf(s), np.nan, s))  # evosax ranks NaN last
+        if t == 0:
+            self.state = self.es.init(ask_key, jnp.full(self.d, 0.5, jnp.float32), self.params)
+        self.state, _ = self.es.tell(tell_key, jnp.asarray(x, jnp.float32), s, self.state,
+                                     self.params)
 
 
 class TPE:
@@ -181,6 +218,14 @@ class TPE:
                 self.study.tell(tr, float(f))
 
 
+@functools.lru_cache(maxsize=32)
+def _evosax(algorithm: str, n_whales: int, n_dims: int):
+    """One evosax algorithm object per (algorithm, N, D): its jitted ask/tell (static in
+    the object) compile once per process, not once per run. The objects hold no run state."""
+    cls = _import("evosax.algorithms", algorithm)
+    return cls(population_size=n_whales, solution=jnp.zeros(n_dims))
+
+
 def _import(module: str, attr: str | None = None):
     import importlib
 
@@ -198,11 +243,12 @@ def make_optimizer(name: str, *, n_dims: int, n_whales: int, n_iterations: int, 
 
     Raises:
         ValueError: an unknown name (the message lists the allowed ones).
-        ImportError: evosax or Optuna missing for pso or tpe (the message says how to install).
+        ImportError: evosax or Optuna missing for pso, cma_es or tpe (the message says how
+            to install).
     """
     if name not in OPTIMIZERS:
         raise ValueError(f"optimizer must be one of {list(OPTIMIZERS)}, got {name!r}")
     if name == "woa":
         return WOA(n_dims, n_whales, n_iterations, seed, maximize, variant)
-    cls = {"random": RandomSearch, "pso": PSO, "tpe": TPE}[name]
+    cls = {"random": RandomSearch, "pso": PSO, "tpe": TPE, "cma_es": CMAES}[name]
     return cls(n_dims, n_whales, n_iterations, seed, maximize)
