@@ -7,7 +7,8 @@ give bit-identical runs whichever path runs them.
 
 Compiled runs are cached in the process, keyed by the settings that fix the program: the
 fitness function's identity, the search space (names, kinds, bounds: its decode is traced
-into the run), n_whales, n_iterations, variant, maximize, fitness_with_key and the dtype;
+into the run), n_whales, n_iterations, variant, maximize, fitness_with_key, the encoding and
+the dtype;
 the whole-run scan and the per-iteration step (run_dir / on_iteration) are built lazily in
 the same entry. So a second `optimize(f, space, ...)` with the same `f` neither re-traces
 `f` nor recompiles, whatever the seed; another function object recompiles, and that
@@ -48,6 +49,7 @@ from woa_jax.optimizers import OPTIMIZERS, iteration_keys, make_optimizer, score
 from woa_jax.space import Integer, SearchSpace
 
 BACKENDS = ("auto", "jax", "host")
+ENCODINGS = ("unit", "centred")  # WOA's box: [0, 1]^D (default) or [-1, 1]^D
 BOUND_TOL = 0.01
 CACHE_SIZE = 64  # compiled-run cache entries kept (least recently used dropped first)
 DTYPE = jnp.float32  # positions and scores of `optimize`'s runs
@@ -169,8 +171,10 @@ def _fmt(v: Any) -> str:
 
 
 def _settings(space, n_whales, n_iterations, seed, maximize, variant, fitness_with_key,
-              optimizer="woa") -> dict:
+              optimizer="woa", encoding="unit") -> dict:
     other = {} if optimizer == "woa" else {"optimizer": optimizer}  # WOA run dirs unchanged
+    if encoding != "unit":
+        other["encoding"] = encoding
     return {
         **other,
         "format": 1,
@@ -184,11 +188,17 @@ def _settings(space, n_whales, n_iterations, seed, maximize, variant, fitness_wi
     }
 
 
-def _box_fitness(fitness_ref: Callable, space: SearchSpace, with_key: bool) -> Callable:
+def to_unit(x: Any, encoding: str) -> Any:
+    """Positions in WOA's box -> the unit box (the identity for "unit"; (x + 1) / 2 centred)."""
+    return x if encoding == "unit" else (x + 1.0) * 0.5
+
+
+def _box_fitness(fitness_ref: Callable, space: SearchSpace, with_key: bool,
+                 encoding: str = "unit") -> Callable:
     """The fitness of box positions; `fitness_ref()` gives the (weakly held) fitness_fn."""
     if with_key:
-        return lambda k, x: fitness_ref()(k, space.decode(x))
-    return lambda x: fitness_ref()(space.decode(x))
+        return lambda k, x: fitness_ref()(k, space.decode(to_unit(x, encoding)))
+    return lambda x: fitness_ref()(space.decode(to_unit(x, encoding)))
 
 
 @dataclass
@@ -234,11 +244,13 @@ def _space_key(space: SearchSpace) -> tuple:
 
 
 def _compiled(fitness_fn: Callable, space: SearchSpace, n_whales, n_iterations, variant,
-              maximize, fitness_with_key) -> _Compiled:
+              maximize, fitness_with_key, encoding="unit") -> _Compiled:
     """The cache entry for these static settings, made (and params validated) on a miss."""
     ident, ref = _fitness_ref(fitness_fn)
     key = (ident, _space_key(space), type(n_whales), n_whales, type(n_iterations),
            n_iterations, variant, bool(maximize), bool(fitness_with_key), jnp.dtype(DTYPE).name)
+    if encoding != "unit":
+        key += (encoding,)
     try:
         entry = _CACHE.get(key)
     except TypeError:  # an unhashable setting: make_params below says what is wrong
@@ -248,10 +260,11 @@ def _compiled(fitness_fn: Callable, space: SearchSpace, n_whales, n_iterations, 
         _CACHE.move_to_end(key)
         _CACHE_STATS["hits"] += 1
         return entry
-    params = woa.make_params(np.zeros(space.n_dims), np.ones(space.n_dims), n_whales=n_whales,
+    lower = np.zeros(space.n_dims) if encoding == "unit" else -np.ones(space.n_dims)
+    params = woa.make_params(lower, np.ones(space.n_dims), n_whales=n_whales,
                              n_iterations=n_iterations, variant=variant, maximize=maximize,
                              dtype=DTYPE)
-    entry = _Compiled(ref, params, _box_fitness(ref, space, fitness_with_key))
+    entry = _Compiled(ref, params, _box_fitness(ref, space, fitness_with_key, encoding))
     _CACHE_STATS["misses"] += 1
     if key is not None:
         for k in [k for k, e in _CACHE.items() if e.fitness_ref() is None]:
@@ -328,6 +341,7 @@ def optimize(
     run_dir: str | Path | None = None,
     on_iteration: Callable | None = None,
     optimizer: str = "woa",
+    encoding: str = "unit",
 ) -> Result:
     """Run the Whale Optimization Algorithm (or a baseline) over `space`; the best point.
 
@@ -368,6 +382,11 @@ def optimize(
             (evosax); see
             `woa_jax.optimizers`. The baselines run on the host path (`backend` "auto" or
             "host") and resume by replaying their saved iterations.
+        encoding: where WOA's box lies. "unit" (default): [0, 1]^D, so the origin that
+            WOA's moves pull towards (|C X* - X|, Eq. 1-2, 7-8) is the lower corner of
+            `space`; "centred": [-1, 1]^D, the origin at the centre of `space` (the same
+            equations, as the reference code runs on a box symmetric about 0). WOA only;
+            History and `best_position` are in the unit box for both, `state` in WOA's box.
 
     Returns:
         `Result` with the best decoded values, best fitness, history, evaluation count and
@@ -387,11 +406,16 @@ def optimize(
                          "or 'auto', got 'jax'")
     if not isinstance(seed, int | np.integer) or isinstance(seed, bool):
         raise ValueError(f"seed must be an integer, got {seed!r}")
+    if encoding not in ENCODINGS:
+        raise ValueError(f"encoding must be one of {list(ENCODINGS)}, got {encoding!r}")
+    if optimizer != "woa" and encoding != "unit":
+        raise ValueError(f"encoding {encoding!r} is a WOA option: optimizer {optimizer!r} needs "
+                         "encoding 'unit'")
     entry = _compiled(fitness_fn, space, n_whales, n_iterations, variant, maximize,
-                      fitness_with_key)
+                      fitness_with_key, encoding)
     params = entry.params
     settings = _settings(space, n_whales, n_iterations, int(seed), maximize, variant,
-                         fitness_with_key, optimizer)
+                         fitness_with_key, optimizer, encoding)
     if optimizer != "woa":
         return _optimize_other(optimizer, fitness_fn, space, params, settings, int(seed),
                                fitness_with_key, run_dir, on_iteration)
@@ -406,7 +430,7 @@ def optimize(
                                          fitness_with_key=fitness_with_key))
         state, trace = entry.run(jax.random.PRNGKey(int(seed)))
         hist = {k: np.asarray(getattr(trace, k)) for k in _Recorder.KEYS}
-        return _result(space, params, state, hist, backend, settings)
+        return _result(space, params, state, hist, backend, settings, encoding=encoding)
 
     init_key, loop_key = seed_keys(int(seed))
     state = woa.init(init_key, params)
@@ -421,26 +445,26 @@ def optimize(
         entry.step = jax.jit(make_step(entry.box_fitness, params,
                                        fitness_with_key=fitness_with_key))
     hist = _loop(fitness_fn, entry.step, space, params, state, loop_key, backend,
-                 fitness_with_key, run_dir, on_iteration, saved)
+                 fitness_with_key, run_dir, on_iteration, saved, encoding)
     state = hist.pop("state")
-    return _result(space, params, state, hist, backend, settings)
+    return _result(space, params, state, hist, backend, settings, encoding=encoding)
 
 
 _ask, _tell = jax.jit(woa.ask), jax.jit(woa.tell)  # params are arguments: one jit for all
 
 
 def _loop(fitness_fn, step, space, params, state, loop_key, backend, with_key,
-          run_dir, on_iteration, saved) -> dict:
+          run_dir, on_iteration, saved, encoding="unit") -> dict:
     """Iterate from state.iteration to T (host fitness, or the jitted jax `step`)."""
     rec = _Recorder(saved["history"] if saved else None)
     for t in range(int(state.iteration), params.n_iterations):
         if backend == "jax":
             state, row = step(state, loop_key, t)
-            values = _decode_numpy(space, row.positions)
+            values = _decode_numpy(space, to_unit(np.asarray(row.positions), encoding))
         else:
             ask_key, tell_key, fit_key = iteration_keys(loop_key, t)
             x, state = _ask(ask_key, state, params)
-            values = _decode_numpy(space, x)
+            values = _decode_numpy(space, to_unit(np.asarray(x), encoding))
             f = fitness_fn(fit_key, values) if with_key else fitness_fn(values)
             f = _check_fitness(f, params.n_whales)
             state = _tell(tell_key, x, f, state, params)
@@ -517,9 +541,13 @@ def _check_fitness(f: Any, n: int) -> jax.Array:
     return jnp.asarray(arr.reshape(n))
 
 
-def _result(space, params, state, hist, backend, settings, optimizer="woa") -> Result:
+def _result(space, params, state, hist, backend, settings, optimizer="woa",
+            encoding="unit") -> Result:
+    if encoding != "unit":  # History and best_position in the unit box
+        hist = {**hist, "positions": to_unit(hist["positions"], encoding),
+                "leader_position": to_unit(hist["leader_position"], encoding)}
     if state is not None:
-        best_pos = np.asarray(state.leader_position)
+        best_pos = to_unit(np.asarray(state.leader_position), encoding)
         best_score, n_evals = state.leader_score, int(state.n_evaluations)
     else:
         best_pos, best_score = hist["leader_position"][-1], hist["leader_score"][-1]
