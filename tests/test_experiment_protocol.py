@@ -208,7 +208,7 @@ def test_engine_passes_random_start_per_purpose():
                      ("alpine-1", H, 2, "validate", {})]
 
 
-@pytest.mark.parametrize("name", ["random", "pso", "tpe"])
+@pytest.mark.parametrize("name", ["random", "pso", "tpe", "cma_es"])
 def test_pipeline_with_each_baseline_optimizer(full_run, tmp_path, name):
     """--optimizer: the same budget, iteration 0 shared with WOA's run, stop and resume."""
     _, woa_result, _ = full_run

@@ -164,3 +164,23 @@ def test_driving_section_states_metres_and_laps(result):
     assert "No agent completed a lap (the longest episode: 420 m)" in text
     assert "learned to drive" not in report.report_markdown(result, *report.table5(result),
                                                             *report.table6(result))
+
+
+def test_bound_share_of_the_search_in_report(result, tmp_path):
+    """Constructed records: 2 of 4 gammas at the lower bound, 1 batch size at the upper."""
+    space = sp.preset("wide")
+    hps = [{"actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": g, "tau": 1e-3, "batch_size": b}
+           for g, b in ((0.9, 64), (0.9005, 64), (0.95, 512), (0.99, 100))]
+    recs = [_record(0, w, hp, float(w)) for w, hp in enumerate(hps)]
+    share = experiment.search_summary(None, recs, space)["bound_share"]
+    assert share["gamma"] == {"lower": 0.5, "upper": 0.0}
+    assert share["batch_size"] == {"lower": 0.0, "upper": 0.25}
+    assert share["actor_lr"] == {"lower": 0.0, "upper": 0.0}
+    result["search"]["bound_share"] = share
+    result["search"]["n_evaluations"] = 4
+    text = report.report_markdown(result, *report.table5(result), *report.table6(result))
+    assert "Share of the search's 4 evaluated points within 1 % of a bound" in text
+    assert "| γ | 50 % | 0 % |" in text and "| Batch size | 0 % | 25 % |" in text
+    del result["search"]["bound_share"]  # results written before the share: no section
+    assert "evaluated points within" not in report.report_markdown(
+        result, *report.table5(result), *report.table6(result))

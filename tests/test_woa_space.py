@@ -115,3 +115,22 @@ def test_bounds_check_names_dimension():
 def test_encode_missing_name():
     with pytest.raises(ValueError, match="missing"):
         preset().encode({"actor_lr": 1e-4})
+
+
+def test_bound_share_counts_a_constructed_case():
+    sp = SearchSpace({"a": Uniform(0.0, 1.0), "b": Uniform(0.0, 1.0)})
+    # 10 points: a has 3 at the lower bound (0, 0.005, 0.01) and 1 at the upper (0.995);
+    # b has none below and 2 at the upper (0.99, 1.0); 0.011 and 0.989 are outside the 1 %
+    a = [0.0, 0.005, 0.01, 0.011, 0.5, 0.5, 0.5, 0.5, 0.989, 0.995]
+    b = [0.5, 0.5, 0.5, 0.5, 0.5, 0.011, 0.2, 0.989, 0.99, 1.0]
+    u = np.stack([a, b], axis=-1).reshape(2, 5, 2)  # any leading shape ([T, N, D])
+    share = sp.bound_share(u)
+    assert share == {"a": {"lower": 0.3, "upper": 0.1}, "b": {"lower": 0.0, "upper": 0.2}}
+    assert sp.bound_share(u, tol=0.2)["b"] == {"lower": 0.2, "upper": 0.3}  # 0.011, 0.2 | 0.989..
+    # the same test as at_bound, point by point
+    for row in u.reshape(-1, 2):
+        one = sp.bound_share(row)
+        for n, flag in sp.at_bound(row).items():
+            assert flag == bool(one[n]["lower"] + one[n]["upper"])
+    with pytest.raises(ValueError, match="at least one point"):
+        sp.bound_share(np.zeros((0, 2)))

@@ -727,6 +727,10 @@ def search_summary(result: Any, records: list[dict[str, Any]], space: Any) -> di
     rb = _best_record(records, best_values)
     best_values = best_values or rb["hparams"]
     at_bound = _result_at_bound(result, space, best_values)
+    points = getattr(getattr(result, "history", None), "positions", None)  # unit box [T, N, D]
+    if points is None:
+        points = space.encode({n: np.asarray([r["hparams"][n] for r in records], float)
+                               for n in HP_NAMES})
     return {
         "best_values": best_values,
         "best_fitness": float(getattr(result, "best_fitness", rb["fitness"])),
@@ -734,6 +738,7 @@ def search_summary(result: Any, records: list[dict[str, Any]], space: Any) -> di
         "n_evaluations": int(getattr(result, "n_evaluations", len(records))),
         "warning": getattr(result, "warning", None),
         "at_bound": at_bound,
+        "bound_share": space.bound_share(points),  # of all evaluated points (1 % of the box)
         "bounds": {d["name"]: [d["lo"], d["hi"]] for d in space.describe()},
         "space": space.describe(),
         "iterations": iterations,

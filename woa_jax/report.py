@@ -230,6 +230,25 @@ def at_bound_warning(result: dict[str, Any]) -> str:
     )
 
 
+def bound_share_markdown(result: dict[str, Any]) -> str:
+    """Per hyperparameter, the share of the search's evaluated points at each bound (or "")."""
+    share = result["search"].get("bound_share")
+    if not share:  # a result written before the share was recorded
+        return ""
+    n = result["search"].get("n_evaluations", "?")
+    rows = [[HP_LABELS.get(k, k), f"{100 * v['lower']:.0f} %", f"{100 * v['upper']:.0f} %"]
+            for k, v in share.items()]
+    text = (f"Share of the search's {n} evaluated points within 1 % of a bound (a uniform "
+            "search puts 1 % at each).")
+    if result["config"].get("optimizer", "woa") == "woa":
+        text += (" WOA's moves pull towards the origin of its box, the lower corner of the "
+                 "search space, and clipping holds points on the bounds (README, \"WOA's "
+                 "position bias\"), so a best value at a lower bound is weak evidence that the "
+                 "optimum lies beyond it.")
+    return "\n".join([text, "", markdown_table(["hyperparameter", "at lower bound",
+                                                "at upper bound"], rows)])
+
+
 FIGURES = [
     ("fig4_train_reward.png", "Fig. 4: best whale's training reward per episode"),
     ("fig5_train_steps.png", "Fig. 5: best whale's training steps per episode"),
@@ -307,6 +326,9 @@ def report_markdown(result: dict[str, Any], h5, r5, h6, r6,
     warn = at_bound_warning(result)
     if warn:
         lines += [warn, ""]
+    share = bound_share_markdown(result)
+    if share:
+        lines += [share]
     lines += [stats_markdown(result, st)]
     lines += [driving_markdown(result)]
     lines += ["## Table 5: reference vs optimised hyperparameters", "", markdown_table(h5, r5)]

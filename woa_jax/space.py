@@ -234,6 +234,19 @@ class SearchSpace:
         u = np.asarray(unit, dtype=np.float64)
         return {n: bool(u[i] <= tol or u[i] >= 1.0 - tol) for i, n in enumerate(self.names)}
 
+    def bound_share(self, unit: Any, tol: float = 0.01) -> dict[str, dict[str, float]]:
+        """Per dimension: the share of points [..., D] within `tol` of its lower and upper bound.
+
+        The same test as `at_bound` (u <= tol, u >= 1 - tol), over every point; a uniform
+        search puts `tol` (1 %) of its points at each bound.
+        """
+        u = np.asarray(unit, dtype=np.float64).reshape(-1, self.n_dims)
+        if u.shape[0] == 0:
+            raise ValueError("bound_share: needs at least one point")
+        return {n: {"lower": float(np.mean(u[:, i] <= tol)),
+                    "upper": float(np.mean(u[:, i] >= 1.0 - tol))}
+                for i, n in enumerate(self.names)}
+
 
 PRESETS = ("paper", "wide")
 
