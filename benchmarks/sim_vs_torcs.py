@@ -7,7 +7,9 @@ Same inputs in both backends: a launch at full throttle from the grid (speed and
 trace), coasting in gear from 200 km/h (drag and engine braking), rpm in each gear at fixed
 speeds, and the project's scripted driver (``sim_track.scripted``) for a lap of Aalborg and
 of Alpine-1 (lap time, distance), and a trained agent of issue 16's benchmark driving
-Alpine-1 greedily (closed loop: mean and top speed, time at the shift thresholds).
+Alpine-1 greedily (closed loop: mean and top speed, time at the shift thresholds), and the
+scripted driver's steering at held speeds through Aalborg's first three corners (the
+cornering limit per corner, and the path's trackPos in both backends).
 Straight-line manoeuvres run on e-track-2's 600 m start
 straight (TORCS; the JAX car on a flat straight, steer 0; TORCS steers to the axis); both
 gearboxes follow ``sim_track.gearbox``, except that TORCS reaches 200 km/h by shifting at
@@ -350,6 +352,101 @@ def agent_closed_loop(quick: bool, agent_path: Path = AGENT, whale: int = 0
     return out, {"agent": (DT * np.arange(len(tv)), tv, DT * np.arange(len(jv)), jv)}
 
 
+# Aalborg's first corners (centreline radius; sim_track.tracks sub-segments): the windows of
+# distance raced over which the cornering manoeuvre takes each one's largest |trackPos|
+CORNERS = {"Aalborg corner 1 (right, r 12 m, 180-196 m)": (150.0, 300.0),
+           "Aalborg corner 2 (left, r 15 m, 365-389 m)": (340.0, 440.0),
+           "Aalborg corner 3 (right, r 15 m, 457-493 m)": (440.0, 520.0)}
+CORNER_END_M = 520.0
+
+
+def _hold(v_kmh: float):
+    """The scripted driver holding v through every corner (its corner speed set above v)."""
+    return lambda o: scripted_action(o, vmax_kmh=v_kmh, corner_ms=v_kmh / 3.6 + 10.0)
+
+
+@jax.jit
+def _jax_hold(params, v_kmh):
+    env = SimTrackEnv()
+    obs, st = env.reset(jax.random.key(0), params)
+
+    def body(c, _):
+        obs, st, done = c
+        obs2, st2, r, term, trunc, info = env.step(
+            jax.random.key(0), st, scripted_action(obs, vmax_kmh=v_kmh,
+                                                   corner_ms=v_kmh / 3.6 + 10.0), params)
+        done2 = done | term | (info["distance_raced"] >= CORNER_END_M)
+        return (obs2, st2, done2), (info["distance_raced"], info["terminal_obs"][20], done)
+    return jax.lax.scan(body, (obs, st, jnp.bool_(False)), None, length=int(40.0 / DT))[1]
+
+
+def _max_pos(d: np.ndarray, pos: np.ndarray, lo: float, hi: float) -> float | None:
+    m = (d >= lo) & (d < hi)
+    return float(np.abs(pos[m]).max()) if m.any() else None
+
+
+def _limit(speeds: list[float], maxpos: list[float | None]) -> float | None:
+    """The highest speed of the ladder below which every run kept |trackPos| <= 1."""
+    best = None
+    for v, p in zip(speeds, maxpos, strict=True):
+        if p is None or p > 1.0:
+            break
+        best = v
+    return best
+
+
+def cornering(quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any], list[dict]]:
+    """Steady speed through Aalborg's first three corners in both backends: the scripted
+    driver's steering, holding a ladder of speeds (no braking for the corners), under the
+    reference rules (the JAX car stops at its barrier stand-in, TORCS at its walls). Per
+    corner the cornering limit, the highest speed held with |trackPos| <= 1, and the RMS
+    trackPos difference along the path where TORCS is on the road."""
+    speeds = [50.0, 60.0, 65.0, 70.0] if quick else [40.0, 45.0, 50.0, 55.0, 60.0, 62.5,
+                                                      65.0, 67.5, 70.0, 72.5, 75.0]
+    params = SimTrackEnv().default_params("aalborg", rules="reference", max_steps=20_000,
+                                          no_progress_steps=0)
+    table, rms, traces = [], [], {}
+    for v in speeds:
+        act = jax.jit(_hold(v))
+
+        def pol(s, k, act=act):
+            a = np.asarray(act(jnp.asarray(protocol.sensors_to_obs(s), jnp.float32)))
+            return float(a[0]), float(a[1]), float(a[2]), gearbox.gear_for_float(s["speedX"][0])
+        rec = []
+        for r in torcs_run("aalborg", pol, int(60.0 / DT)):
+            rec.append(r)
+            if r["dist"] >= CORNER_END_M:
+                break
+        td = np.array([r["dist"] for r in rec])
+        tp = np.array([r["pos"] for r in rec])
+        jd, jp, jdone = (np.asarray(x) for x in _jax_hold(params, jnp.float32(v)))
+        jd, jp = jd[~jdone], jp[~jdone]
+        row = {"speed_kmh": v}
+        for name, (lo, hi) in CORNERS.items():
+            row[name] = {"torcs": _max_pos(td, tp, lo, hi), "jaxsim": _max_pos(jd, jp, lo, hi)}
+        on = (td >= 150.0) & (td < min(jd[-1], CORNER_END_M)) & (np.abs(tp) < 1.0)
+        rms.append(float(np.sqrt(np.mean((np.interp(td[on], jd, jp) - tp[on]) ** 2))))
+        row["trackpos_rms_diff"] = rms[-1]
+        table.append(row)
+        traces[v] = (td, tp, jd, jp)
+    out = []
+    for name in CORNERS:
+        lim = [_limit(speeds, [r[name][b] for r in table]) for b in ("torcs", "jaxsim")]
+        m = f"{name}: cornering limit (highest held speed with |trackPos| <= 1)"
+        if None in lim:
+            out.append({"name": m, "unit": "km/h", "torcs": lim[0], "jaxsim": lim[1],
+                        "rel_error": None, "tolerance": 0.10, "ok": False,
+                        "note": "a backend left the road at every speed of the ladder"})
+        else:
+            out.append(metric(m, "km/h", lim[0], lim[1], 0.10))
+    out.append({"name": "Aalborg's first 520 m at held speeds: RMS trackPos difference where "
+                        "TORCS is on the road (mean over the speeds)", "unit": "1",
+                "torcs": None, "jaxsim": float(np.mean(rms)), "rel_error": None,
+                "tolerance": None, "ok": None, "note": "reported; the understeer fit's "
+                                                      "criterion (sim_track.car)"})
+    return out, {"cornering": traces}, table
+
+
 def plots(traces: dict[str, Any], folder: Path) -> list[str]:
     """Overlay PNGs: speed vs time per manoeuvre; track position along each lap."""
     import matplotlib
@@ -386,6 +483,21 @@ def plots(traces: dict[str, Any], folder: Path) -> list[str]:
     fig.savefig(folder / "sim_vs_torcs_laps.png", dpi=90)
     plt.close(fig)
     names.append("sim_vs_torcs_laps.png")
+    if "cornering" in traces:
+        fig, ax = plt.subplots(figsize=(10, 4.5))
+        for i, (v, (td, tp, jd, jp)) in enumerate(sorted(traces["cornering"].items())):
+            c = f"C{i % 10}"
+            ax.plot(td, tp, color=c, label=f"{v:g} km/h TORCS")
+            ax.plot(jd, jp, "--", color=c, label=f"{v:g} km/h JAX car")
+        ax.axhline(1.0, color="k", lw=0.5)
+        ax.axhline(-1.0, color="k", lw=0.5)
+        ax.set(title="Aalborg at held speeds (scripted steering)", xlabel="distance (m)",
+               ylabel="trackPos", xlim=(100, CORNER_END_M), ylim=(-1.7, 1.7))
+        ax.legend(fontsize=6, ncol=2)
+        fig.tight_layout()
+        fig.savefig(folder / "sim_vs_torcs_cornering.png", dpi=90)
+        plt.close(fig)
+        names.append("sim_vs_torcs_cornering.png")
     return names
 
 
@@ -419,6 +531,9 @@ def main() -> None:
     laps, lap_traces = scripted_laps(args.quick)
     metrics += laps
     traces.update(lap_traces)
+    corner, corner_traces, corner_table = cornering(args.quick)
+    metrics += corner
+    traces.update(corner_traces)
     agent, agent_traces = agent_closed_loop(args.quick)
     metrics += agent
     traces.update(agent_traces)
@@ -431,10 +546,8 @@ def main() -> None:
         "car": "car1-trb1 (Debian torcs-data 1.3.7) vs sim_track.car.default_car()",
         "wall_s": round(time.time() - t0, 1),
         "metrics": metrics,
+        "cornering_table": corner_table,
         "pending": [
-            {"name": "steady cornering at rising speed on a constant-radius stretch: speed at "
-                     "which the car slides or leaves the road", "status": "pending",
-             "note": "TODO: not measured yet"},
             {"name": "policy trained on the JAX car, greedy distance in TORCS / on the JAX car",
              "status": "pending", "note": "TODO: needs the learning benchmark's trained "
                                           "policies (another engineer's work)"},

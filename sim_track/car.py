@@ -23,7 +23,8 @@ left in a gear shift; engine speed omega; the four wheel speeds. One step of ``d
   acceleration ``a_lat_max``.
 - Steering and slip: the wheel angle ``delta`` moves towards ``steer * steer_lock`` by at most
   ``steer_speed * dt`` per step (TORCS's max steer speed); yaw rate from the bicycle,
-  ``r = u tan(delta) / wheelbase``, at most ``yaw_grip * a_lat_max / u``. Sideslip: in grip
+  ``r = u tan(delta) / (wheelbase + understeer * u^2)`` (a linear understeer gradient), at most
+  ``yaw_grip * a_lat_max / u``. Sideslip: in grip
   the velocity relaxes (time constant ``slip_tau``) to the linear-tyre steady state
   ``v* = r * (l_r - slip_gain * u^2)`` (``l_r`` the rear axle's distance, from the weight
   split), so speedY is never identically 0 in a turn; the tyres give
@@ -42,8 +43,9 @@ left in a gear shift; engine speed omega; the four wheel speeds. One step of ``d
 
 Constants (``default_car``) are Debian's car1-trb1 (``cars/car1-trb1/car1-trb1.xml``, which
 overrides ``categories/trb1.xml``), each cited there; ``torque_gain``, ``engine_brake``,
-``mu``, ``downforce``, ``drag``, ``rolling`` and ``drive_slip`` are fitted to real TORCS
-traces (``benchmarks/sim_vs_torcs.py``), ``slip_gain`` is set by hand, as their comments say.
+``mu``, ``downforce``, ``drag``, ``rolling``, ``drive_slip`` and ``understeer`` are fitted to
+real TORCS traces (``benchmarks/sim_vs_torcs.py``), ``slip_gain`` is set by hand, as their
+comments say.
 """
 
 from __future__ import annotations
@@ -95,6 +97,7 @@ class CarParams:
     slip_gain: jax.Array
     drive_slip: jax.Array
     yaw_grip: jax.Array
+    understeer: jax.Array
 
 
 # ---- car1-trb1 (Debian torcs-data 1.3.7, /usr/share/games/torcs/) -----------------------
@@ -171,10 +174,17 @@ def _brake_force_n() -> float:
 #   rear wheels' rolling speed under full throttle, ~ proportional to F_d / (mu N_r);
 # - SLIP_GAIN 0.0004 s^2/m: set by hand, not fitted yet; on the scripted laps it gives a
 #   |speedY| 95th percentile of 3.2 / 1.7 km/h (Aalborg / Alpine-1) against TORCS's 2.7 / 1.3.
+# - UNDERSTEER 0.006 rad per m/s^2 (about 3.4 deg/g): the bicycle's understeer gradient,
+#   r = u tan(delta) / (wheelbase + understeer u^2), fitted on Aalborg's first three corners
+#   (benchmarks/sim_vs_torcs.py, "cornering"): the scripted driver holding 40-75 km/h through
+#   them in both backends; the grid 0-0.012 minimises the RMS trackPos difference along the
+#   path where TORCS is on the road (0.138 at 0, 0.041 at 0.006). Without it the JAX car
+#   held the line at 55 km/h with |trackPos| 0.18 where TORCS runs out to 0.45.
 MU, ROLLING = 2.05, 0.0043
 DOWNFORCE, DRAG = 2.33, 0.38
 TORQUE_GAIN, ENGINE_BRAKE = 1.0, 1.02
 SLIP_GAIN, DRIVE_SLIP = 0.0004, 0.065
+UNDERSTEER = 0.006
 
 # Off-road surface, from TORCS 1.3.7's own data and physics. simuv2's wheel.cpp
 # (SimWheelUpdateForce) multiplies the tyre grip by the surface's "friction" (kFriction) and
@@ -213,6 +223,7 @@ def default_car(**overrides: float) -> CarParams:
         drag=DRAG, rolling=ROLLING, rolling_offroad=ROLLING_OFFROAD,
         rear_weight=1.0 - FRONT_WEIGHT, cg_height=CG_HEIGHT_M,
         slip_tau=0.05, slip_gain=SLIP_GAIN, drive_slip=DRIVE_SLIP, yaw_grip=1.15,
+        understeer=UNDERSTEER,
     )
     unknown = set(overrides) - set(base)
     if unknown:
@@ -336,7 +347,7 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     step = car.steer_speed * dt
     delta = st.wheel_angle + jnp.clip(steer * car.steer_lock - st.wheel_angle, -step, step)
     r_max = car.yaw_grip * a_lat_max / jnp.maximum(u, 1.0)
-    r = jnp.clip(u * jnp.tan(delta) / car.wheelbase, -r_max, r_max)
+    r = jnp.clip(u * jnp.tan(delta) / (car.wheelbase + car.understeer * u2), -r_max, r_max)
     l_r = (1.0 - car.rear_weight) * car.wheelbase
     v_star = r * (l_r - car.slip_gain * u2)
     tau = jnp.maximum(car.slip_tau, dt)

@@ -19,7 +19,7 @@ PARAMS = {name: ENV.default_params(name, max_steps=20_000) for name in ("aalborg
 STEP = jax.jit(ENV.step)
 
 
-LAP_STEPS = {"aalborg": 8000, "alpine-1": 16_000}
+LAP_STEPS = {"aalborg": 8000, "alpine-1": 16_500}  # scripted laps: 147 and 322 s
 
 
 @functools.cache

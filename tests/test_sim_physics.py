@@ -43,7 +43,7 @@ def test_straight_line_at_constant_speed():
 
 
 def test_constant_steer_traces_the_kinematic_circle():
-    car = default_car(drag=0.0, rolling=0.0, engine_brake=0.0)
+    car = default_car(drag=0.0, rolling=0.0, engine_brake=0.0, understeer=0.0)
     steer = 0.5
     radius = float(car.wheelbase / np.tan(steer * car.steer_lock))  # of the rear axle
     l_r = float((1.0 - car.rear_weight) * car.wheelbase)  # centre of mass to rear axle
@@ -73,8 +73,22 @@ def test_braking_stops_the_car():
     assert np.ptp(np.asarray(tr.x[-50:])) == 0.0  # stays stopped
 
 
+def test_understeer_widens_the_circle_as_the_speed_squared():
+    car = default_car(drag=0.0, rolling=0.0, engine_brake=0.0)
+    assert float(car.understeer) > 0.0
+    steer = 0.2
+    radii = []
+    for u in (6.0, 15.0):
+        tr = _drive(car, _moving(car, u), [steer, 0.0, 0.0], 400)
+        yaw_rate = np.diff(np.unwrap(np.asarray(tr.yaw)))[200:] / 0.02
+        radii.append(u / yaw_rate.mean())  # of the rear axle's path, in the steady state
+        want = float(car.wheelbase + car.understeer * u * u) / np.tan(steer * car.steer_lock)
+        assert radii[-1] == pytest.approx(want, rel=0.01)
+    assert radii[1] > 1.2 * radii[0]  # the same wheel angle turns less at speed
+
+
 def test_grip_limit_makes_a_too_fast_corner_slide():
-    car = default_car()
+    car = default_car(understeer=0.0)  # the grip limit alone
     steer = 0.5
     kin_radius = float(car.wheelbase / np.tan(steer * car.steer_lock))
     slow = _drive(car, _moving(car, 5.0), [steer, 0.0, 0.0], 100)
