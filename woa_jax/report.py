@@ -241,10 +241,11 @@ def bound_share_markdown(result: dict[str, Any]) -> str:
     text = (f"Share of the search's {n} evaluated points within 1 % of a bound (a uniform "
             "search puts 1 % at each).")
     if result["config"].get("optimizer", "woa") == "woa":
-        text += (" WOA's moves pull towards the origin of its box, the lower corner of the "
-                 "search space, and clipping holds points on the bounds (README, \"WOA's "
-                 "position bias\"), so a best value at a lower bound is weak evidence that the "
-                 "optimum lies beyond it.")
+        text += (" WOA's moves overshoot and clipping holds them on the bounds: on a "
+                 "pure-noise fitness (8 whales x 10 iterations, 5 dimensions) 12 % of its "
+                 "points lie at each bound and half of its runs end with the best point at a "
+                 "bound (random search: 12 %; README, \"WOA's position bias\"), so a best "
+                 "value at a bound is weak evidence that the optimum lies beyond it.")
     return "\n".join([text, "", markdown_table(["hyperparameter", "at lower bound",
                                                 "at upper bound"], rows)])
 
