@@ -158,4 +158,4 @@ def test_evosax_objects_are_shared_between_runs():
     a = optimizers.make_optimizer("pso", n_dims=3, n_whales=N, n_iterations=T, seed=0)
     b = optimizers.make_optimizer("pso", n_dims=3, n_whales=N, n_iterations=T, seed=1)
     c = optimizers.make_optimizer("cma_es", n_dims=3, n_whales=N, n_iterations=T, seed=1)
-    assert a.pso is b.pso and c.es is not a.pso
+    assert a.es is b.es and c.es is not a.es

@@ -119,48 +119,16 @@ class RandomSearch:
         del t, x, fitness  # memoryless
 
 
-class PSO:
-    """evosax's PSO on the box (minimising the score); asked points clipped to [0, 1]."""
+class _EvosaxSearch:
+    """An evosax strategy on the box (minimising the score); asked points clipped to [0, 1],
+    iteration 0 asks WOA's initial population. Subclasses name the algorithm and tell."""
 
-    name = "pso"
-
-    def __init__(self, n_dims: int, n_whales: int, n_iterations: int, seed: int,
-                 maximize: bool = True):
-        self.pso = _evosax("PSO", n_whales, n_dims)
-        self.params = self.pso.default_params
-        self.n, self.d, self.seed, self.maximize = n_whales, n_dims, seed, maximize
-        self.loop_key = seed_keys(seed)[1]
-        self.state = None
-
-    def ask(self, t: int) -> np.ndarray:
-        if t == 0:
-            return initial_population(self.seed, self.n, self.d)
-        ask_key, _, _ = iteration_keys(self.loop_key, t)
-        x, self.state = self.pso.ask(ask_key, self.state, self.params)
-        return np.clip(np.asarray(x, np.float32), 0.0, 1.0)
-
-    def tell(self, t: int, x: np.ndarray, fitness: np.ndarray) -> None:
-        ask_key, tell_key, _ = iteration_keys(self.loop_key, t)
-        s = jnp.asarray(score(fitness, self.maximize))
-        xj = jnp.asarray(x, jnp.float32)
-        if t == 0:
-            self.state = self.pso.init(ask_key, xj, s, self.params)
-        else:
-            self.state, _ = self.pso.tell(tell_key, xj, s, self.state, self.params)
-
-
-class CMAES:
-    """evosax's CMA-ES on the box (minimising the score): mean 0.5, step 0.25, clipped asks."""
-
-    name = "cma_es"
-    STD_INIT = 0.25
+    algorithm = ""
 
     def __init__(self, n_dims: int, n_whales: int, n_iterations: int, seed: int,
                  maximize: bool = True):
-        if n_whales < 2:
-            raise ValueError(f"optimizer 'cma_es' needs n_whales >= 2, got {n_whales}")
-        self.es = _evosax("CMA_ES", n_whales, n_dims)
-        self.params = self.es.default_params.replace(std_init=jnp.float32(self.STD_INIT))
+        self.es = _evosax(self.algorithm, n_whales, n_dims)
+        self.params = self.es.default_params
         self.n, self.d, self.seed, self.maximize = n_whales, n_dims, seed, maximize
         self.loop_key = seed_keys(seed)[1]
         self.state = None
@@ -171,6 +139,37 @@ class CMAES:
         ask_key, _, _ = iteration_keys(self.loop_key, t)
         x, self.state = self.es.ask(ask_key, self.state, self.params)
         return np.clip(np.asarray(x, np.float32), 0.0, 1.0)
+
+
+class PSO(_EvosaxSearch):
+    """evosax's PSO, its swarm initialised from the evaluated initial population."""
+
+    name = "pso"
+    algorithm = "PSO"
+
+    def tell(self, t: int, x: np.ndarray, fitness: np.ndarray) -> None:
+        ask_key, tell_key, _ = iteration_keys(self.loop_key, t)
+        s = jnp.asarray(score(fitness, self.maximize))
+        xj = jnp.asarray(x, jnp.float32)
+        if t == 0:
+            self.state = self.es.init(ask_key, xj, s, self.params)
+        else:
+            self.state, _ = self.es.tell(tell_key, xj, s, self.state, self.params)
+
+
+class CMAES(_EvosaxSearch):
+    """evosax's CMA-ES: mean 0.5, step 0.25; the initial population is its first tell."""
+
+    name = "cma_es"
+    algorithm = "CMA_ES"
+    STD_INIT = 0.25
+
+    def __init__(self, n_dims: int, n_whales: int, n_iterations: int, seed: int,
+                 maximize: bool = True):
+        if n_whales < 2:
+            raise ValueError(f"optimizer 'cma_es' needs n_whales >= 2, got {n_whales}")
+        super().__init__(n_dims, n_whales, n_iterations, seed, maximize)
+        self.params = self.params.replace(std_init=jnp.float32(self.STD_INIT))
 
     def tell(self, t: int, x: np.ndarray, fitness: np.ndarray) -> None:
         ask_key, tell_key, _ = iteration_keys(self.loop_key, t)
