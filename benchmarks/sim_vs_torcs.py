@@ -372,9 +372,8 @@ def _jax_hold(params, v_kmh):
 
     def body(c, _):
         obs, st, done = c
-        obs2, st2, r, term, trunc, info = env.step(
-            jax.random.key(0), st, scripted_action(obs, vmax_kmh=v_kmh,
-                                                   corner_ms=v_kmh / 3.6 + 10.0), params)
+        obs2, st2, r, term, trunc, info = env.step(jax.random.key(0), st, _hold(v_kmh)(obs),
+                                                   params)
         done2 = done | term | (info["distance_raced"] >= CORNER_END_M)
         return (obs2, st2, done2), (info["distance_raced"], info["terminal_obs"][20], done)
     return jax.lax.scan(body, (obs, st, jnp.bool_(False)), None, length=int(40.0 / DT))[1]
@@ -395,17 +394,32 @@ def _limit(speeds: list[float], maxpos: list[float | None]) -> float | None:
     return best
 
 
-def cornering(quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any], list[dict]]:
+def _rms_pos_diff(td: np.ndarray, tp: np.ndarray, jd: np.ndarray, jp: np.ndarray) -> float:
+    """RMS trackPos difference at TORCS's distances past 150 m where TORCS is on the road."""
+    on = (td >= 150.0) & (td < min(jd[-1], CORNER_END_M)) & (np.abs(tp) < 1.0)
+    return float(np.sqrt(np.mean((np.interp(td[on], jd, jp) - tp[on]) ** 2)))
+
+
+def _jax_path(params, v: float) -> tuple[np.ndarray, np.ndarray]:
+    jd, jp, jdone = (np.asarray(x) for x in _jax_hold(params, jnp.float32(v)))
+    return jd[~jdone], jp[~jdone]
+
+
+def cornering(quick: bool, understeer_grid: list[float] | None = None
+              ) -> tuple[list[dict[str, Any]], dict[str, Any], list[dict]]:
     """Steady speed through Aalborg's first three corners in both backends: the scripted
     driver's steering, holding a ladder of speeds (no braking for the corners), under the
     reference rules (the JAX car stops at its barrier stand-in, TORCS at its walls). Per
     corner the cornering limit, the highest speed held with |trackPos| <= 1, and the RMS
-    trackPos difference along the path where TORCS is on the road."""
+    trackPos difference along the path where TORCS is on the road. ``understeer_grid``:
+    also that difference, mean over the speeds, for JAX cars with each understeer gradient
+    (how ``sim_track.car.UNDERSTEER`` was fitted; a metric row per value)."""
     speeds = [50.0, 60.0, 65.0, 70.0] if quick else [40.0, 45.0, 50.0, 55.0, 60.0, 62.5,
                                                       65.0, 67.5, 70.0, 72.5, 75.0]
     params = SimTrackEnv().default_params("aalborg", rules="reference", max_steps=20_000,
                                           no_progress_steps=0)
     table, rms, traces = [], [], {}
+    grid_rms: dict[float, list[float]] = {k: [] for k in understeer_grid or []}
     for v in speeds:
         act = jax.jit(_hold(v))
 
@@ -419,14 +433,15 @@ def cornering(quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any], list[d
                 break
         td = np.array([r["dist"] for r in rec])
         tp = np.array([r["pos"] for r in rec])
-        jd, jp, jdone = (np.asarray(x) for x in _jax_hold(params, jnp.float32(v)))
-        jd, jp = jd[~jdone], jp[~jdone]
+        jd, jp = _jax_path(params, v)
         row = {"speed_kmh": v}
         for name, (lo, hi) in CORNERS.items():
             row[name] = {"torcs": _max_pos(td, tp, lo, hi), "jaxsim": _max_pos(jd, jp, lo, hi)}
-        on = (td >= 150.0) & (td < min(jd[-1], CORNER_END_M)) & (np.abs(tp) < 1.0)
-        rms.append(float(np.sqrt(np.mean((np.interp(td[on], jd, jp) - tp[on]) ** 2))))
+        rms.append(_rms_pos_diff(td, tp, jd, jp))
         row["trackpos_rms_diff"] = rms[-1]
+        for k, vals in grid_rms.items():
+            car = params.car.replace(understeer=jnp.float32(k))
+            vals.append(_rms_pos_diff(td, tp, *_jax_path(params.replace(car=car), v)))
         table.append(row)
         traces[v] = (td, tp, jd, jp)
     out = []
@@ -444,6 +459,11 @@ def cornering(quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any], list[d
                 "torcs": None, "jaxsim": float(np.mean(rms)), "rel_error": None,
                 "tolerance": None, "ok": None, "note": "reported; the understeer fit's "
                                                       "criterion (sim_track.car)"})
+    for k, vals in grid_rms.items():
+        out.append({"name": f"understeer grid: RMS trackPos difference with understeer {k:g}",
+                    "unit": "1", "torcs": None, "jaxsim": float(np.mean(vals)),
+                    "rel_error": None, "tolerance": None, "ok": None,
+                    "note": "--understeer-grid"})
     return out, {"cornering": traces}, table
 
 
@@ -523,7 +543,15 @@ def main() -> None:
     """Run everything, write the JSON and the plots."""
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="shorter holds (about a minute)")
+    ap.add_argument("--understeer-grid", default="", metavar="K,K,...",
+                    help="also the cornering manoeuvre's RMS trackPos difference for JAX cars "
+                    "with each understeer gradient (rad per m/s^2), e.g. 0,0.002,0.004,0.006,"
+                    "0.008,0.012: how sim_track.car.UNDERSTEER was fitted")
     args = ap.parse_args()
+    try:
+        grid = [float(k) for k in args.understeer_grid.split(",") if k.strip()]
+    except ValueError:
+        ap.error(f"--understeer-grid: a comma list of numbers, got {args.understeer_grid!r}")
     t0 = time.time()
     metrics, traces = straight_line(args.quick)
     metrics += rpm_in_gears(args.quick)
@@ -531,7 +559,7 @@ def main() -> None:
     laps, lap_traces = scripted_laps(args.quick)
     metrics += laps
     traces.update(lap_traces)
-    corner, corner_traces, corner_table = cornering(args.quick)
+    corner, corner_traces, corner_table = cornering(args.quick, grid)
     metrics += corner
     traces.update(corner_traces)
     agent, agent_traces = agent_closed_loop(args.quick)

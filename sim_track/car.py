@@ -178,7 +178,9 @@ def _brake_force_n() -> float:
 #   r = u tan(delta) / (wheelbase + understeer u^2), fitted on Aalborg's first three corners
 #   (benchmarks/sim_vs_torcs.py, "cornering"): the scripted driver holding 40-75 km/h through
 #   them in both backends; the grid 0-0.012 minimises the RMS trackPos difference along the
-#   path where TORCS is on the road (0.138 at 0, 0.041 at 0.006). Without it the JAX car
+#   path where TORCS is on the road (0.138 at 0, 0.041 at 0.006; `python -m
+#   benchmarks.sim_vs_torcs --understeer-grid 0,0.002,0.004,0.006,0.008,0.012`; with
+#   --quick's 4 speeds 0.160 at 0, 0.055 at 0.006). Without it the JAX car
 #   held the line at 55 km/h with |trackPos| 0.18 where TORCS runs out to 0.45.
 MU, ROLLING = 2.05, 0.0043
 DOWNFORCE, DRAG = 2.33, 0.38

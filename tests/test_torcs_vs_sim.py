@@ -68,3 +68,21 @@ def test_signs_follow_the_project_convention(start_obs):
     # so its left rays (+ angles, the second half) are the shorter of each mirrored pair
     assert tt[18] < tt[0]  # +/-45 deg: the car is nearer the left edge
     assert tt[12] < tt[6]  # +/-1.7 deg: grazing rays, pointing left hits the edge sooner
+
+
+def test_cornering_limit_and_path_difference_helpers():
+    from benchmarks.sim_vs_torcs import _limit, _max_pos, _rms_pos_diff
+
+    # the limit is the last speed before the first run that left the road (or had no data)
+    assert _limit([50.0, 60.0, 70.0], [0.5, 0.9, 1.2]) == 60.0
+    assert _limit([50.0, 60.0, 70.0], [0.5, None, 0.8]) == 50.0
+    assert _limit([50.0, 60.0], [1.1, 0.5]) is None
+    d = np.array([100.0, 160.0, 200.0, 260.0, 320.0])
+    p = np.array([0.9, -0.4, 0.7, 0.2, 1.5])
+    assert _max_pos(d, p, 150.0, 300.0) == pytest.approx(0.7)
+    assert _max_pos(d, p, 400.0, 500.0) is None
+    # TORCS's off-road sample (|p| >= 1) and the one before 150 m are left out
+    jd = np.array([0.0, 400.0])
+    jp = np.array([0.0, 0.4])  # interpolated: 0.16 / 0.2 / 0.26 at 160 / 200 / 260 m
+    want = np.sqrt(np.mean(np.square([0.16 + 0.4, 0.2 - 0.7, 0.26 - 0.2])))
+    assert _rms_pos_diff(d, p, jd, jp) == pytest.approx(want)
