@@ -42,8 +42,8 @@ left in a gear shift; engine speed omega; the four wheel speeds. One step of ``d
   the traction limit refuses); locked (0) under a brake force above the grip.
 
 Constants (``default_car``) are Debian's car1-trb1 (``cars/car1-trb1/car1-trb1.xml``, which
-overrides ``categories/trb1.xml``), each cited there; ``torque_gain``, ``engine_brake``,
-``mu``, ``downforce``, ``drag``, ``rolling``, ``drive_slip`` and ``understeer`` are fitted to
+overrides ``categories/trb1.xml``), each cited there; ``torque_gain``,
+``mu``, ``downforce``, ``rolling``, ``drive_slip`` and ``understeer`` are fitted to
 real TORCS traces (``benchmarks/sim_vs_torcs.py``), ``slip_gain`` is set by hand, as their
 comments say.
 """
@@ -164,12 +164,17 @@ def _brake_force_n() -> float:
 #   road friction 1.2 = 1.92 peak; its magic-formula curve and camber give a little more);
 # - DOWNFORCE 2.33 N/(m/s)^2: the deceleration rises as 0.0041 u^2 at full brake (the XML's
 #   body Clift 0.69 + 0.70 plus the wings' 4 rho A sin(angle), 0.13 + 0.83, give 2.35);
-# - DRAG 0.38 N/(m/s)^2 (the XML: 0.5 rho Cx A = 0.41; wings add rho A sin(angle)), ROLLING
-#   0.0043 g (TORCS: load x the surface's 0.001 plus the tyres' own; the track's grade, which
-#   this flat car lacks, is folded in);
+# - ROLLING 0.01 g: refitted with ENGINE_BRAKE and DRAG from the source (below) on the
+#   launch, on constant part pedals from the grid (accel 0.4, 0.7, 1.0, with and without a
+#   2 % brake, 20 s: the shift thresholds at which the car settles) and on coasting in
+#   neutral from 100 and 200 km/h and in gear from 200 km/h; grid 0.0043-0.015 (TORCS: load
+#   x the surface's 0.001; the straight's grade and the corner after it, which this flat
+#   car lacks, are folded in). Until 2026-12-21 the fit had DRAG 0.38, ROLLING 0.0043 and
+#   ENGINE_BRAKE 1.02, which matched coasting in gear but made part throttle 20-40 % weak:
+#   at accel 0.7 with a 2 % brake the car hunted between 1st and 2nd at 50 km/h for good,
+#   where TORCS reaches 80 (issue 16's greedy actors stalled on Alpine-1 that way);
 # - TORQUE_GAIN 1.00: the XML's torque curve holds within 1 % at the engine speed TORCS
 #   reports (turbo and clutch add nothing measurable under full throttle);
-# - ENGINE_BRAKE 1.02: coasting in gear from 200 km/h (2.3 m/s^2 against 1.9 in neutral);
 # - DRIVE_SLIP 0.065: TORCS's engine runs 4.6 % (2nd), 3.4 % (3rd), 2.2 % (4th) above the
 #   rear wheels' rolling speed under full throttle, ~ proportional to F_d / (mu N_r);
 # - SLIP_GAIN 0.0004 s^2/m: set by hand, not fitted yet; on the scripted laps it gives a
@@ -182,11 +187,23 @@ def _brake_force_n() -> float:
 #   benchmarks.sim_vs_torcs --understeer-grid 0,0.002,0.004,0.006,0.008,0.012`; with
 #   --quick's 4 speeds 0.160 at 0, 0.055 at 0.006). Without it the JAX car
 #   held the line at 55 km/h with |trackPos| 0.18 where TORCS runs out to 0.45.
-MU, ROLLING = 2.05, 0.0043
-DOWNFORCE, DRAG = 2.33, 0.38
-TORQUE_GAIN, ENGINE_BRAKE = 1.0, 1.02
+MU, ROLLING = 2.05, 0.01
+DOWNFORCE = 2.33
+TORQUE_GAIN = 1.0
 SLIP_GAIN, DRIVE_SLIP = 0.0004, 0.065
 UNDERSTEER = 0.006
+
+# From the source, not fitted:
+# - ENGINE_BRAKE 0.33: simuv2 engine.cpp reads the Engine section's "brake coefficient" with
+#   default 0.33, and neither car1-trb1.xml nor categories/trb1.xml sets it; the torque
+#   T_max * (a * (1 + k_b) - k_b) above is SimEngineUpdateTq's. Checked: in 1st gear the
+#   JAX car's acceleration at accel 0.4 and 0.7 matches TORCS's within 1-3 %.
+# - DRAG: simuv2 aero.cpp's body drag 0.5 rho Cx A plus each wing's rho A sin(angle) (rho
+#   1.23 kg/m^3): 0.413 + 0.032 + 0.208 = 0.65 N/(m/s)^2.
+AIR_DENSITY = 1.23
+DRAG = 0.5 * AIR_DENSITY * CX * FRONT_AREA + sum(
+    AIR_DENSITY * area * math.sin(math.radians(angle)) for area, angle in (FRONT_WING, REAR_WING))
+ENGINE_BRAKE = 0.33
 
 # Off-road surface, from TORCS 1.3.7's own data and physics. simuv2's wheel.cpp
 # (SimWheelUpdateForce) multiplies the tyre grip by the surface's "friction" (kFriction) and
