@@ -116,12 +116,13 @@ def _jax_straight(car, u0, acts, shift):
     return jax.lax.scan(body, st, acts)[1]
 
 
-def jax_straight(u0_kmh: float, accel: float, brake: float, n: int, neutral: bool = False
-                 ) -> dict[str, np.ndarray]:
+def jax_straight(u0_kmh: float, accel: float, brake: float, n: int, neutral: bool = False,
+                 car: car_lib.CarParams | None = None) -> dict[str, np.ndarray]:
     """Speed (km/h), distance, rpm, gear every DT under constant pedals; ``neutral``: the
     engine never drives (a shift held open: what the car does between two gears)."""
     acts = jnp.tile(jnp.asarray([0.0, accel, brake], jnp.float32), (n, 1))
-    v, x, rpm, g = _jax_straight(car_lib.default_car(), jnp.float32(u0_kmh / 3.6), acts,
+    car = car_lib.default_car() if car is None else car
+    v, x, rpm, g = _jax_straight(car, jnp.float32(u0_kmh / 3.6), acts,
                                  jnp.float32(1e9 if neutral else 0.0))
     return {"t": DT * np.arange(1, n + 1), "v": np.asarray(v), "dist": np.asarray(x),
             "rpm": np.asarray(rpm), "gear": np.asarray(g)}
@@ -539,6 +540,52 @@ def part_throttle(quick: bool) -> list[dict[str, Any]]:
     return out
 
 
+PEDALS = ((1.0, 0.0), (0.7, 0.0), (0.7, 0.021), (1.0, 0.021), (0.4, 0.0))
+
+
+def worst_trace_error(tt: np.ndarray, tv: np.ndarray, jt: np.ndarray, jv: np.ndarray,
+                      t_end: float) -> float:
+    """The largest relative speed error at 0.5 s samples up to ``t_end`` (as trace_metric)."""
+    ts = np.arange(0.5, min(t_end, tt[-1]) + 1e-6, 0.5)
+    a, b = np.interp(ts, tt, tv), np.interp(ts, jt, jv)
+    return float((np.abs(b - a) / np.maximum(np.abs(a), 20.0)).max())
+
+
+def rolling_fit(grid: list[float]) -> list[dict[str, Any]]:
+    """How ``sim_track.car.ROLLING`` was fitted: TORCS traces of constant pedals from the
+    grid (20 s, ``PEDALS``, the shared gearbox) and of coasting in neutral from 100 and
+    200 km/h and in gear from 200 km/h; for each rolling value the JAX car's worst sample
+    error per manoeuvre and their mean (a metric row per value)."""
+    if not grid:
+        return []
+    runs = []
+    for a, b in PEDALS:
+        rec = torcs_run(STRAIGHT, lambda s, k, a=a, b=b: (
+            _axis(s), a, b, gearbox.gear_for_float(s["speedX"][0])), 1000)
+        runs.append((f"accel {a} brake {b}", rec, 0.0, a, b, False, 20.0))
+    for v0, neutral, t_end in ((200.0, True, 8.0), (100.0, True, 14.0), (200.0, False, 8.0)):
+        gear = (lambda s: 0) if neutral else (lambda s: gearbox.gear_for_float(s["speedX"][0]))
+        pol, st = _then(v0, lambda s, g=gear: (_axis(s), 0.0, 0.0, g(s)))
+        rec = torcs_run(STRAIGHT, pol, 1000)
+        rec = [dict(r, t=r["t"] - rec[st["k"] - 1]["t"]) for r in rec[st["k"] - 1:]]
+        runs.append((f"coast {'neutral' if neutral else 'in gear'} from {v0:.0f}", rec,
+                     rec[0]["v"], 0.0, 0.0, neutral, t_end))
+    out = []
+    for rolling in grid:
+        car = car_lib.default_car(rolling=rolling)
+        errs = {}
+        for name, rec, u0, accel, brake, neutral, t_end in runs:
+            j = jax_straight(u0, accel, brake, int(t_end / DT), neutral, car)
+            errs[name] = worst_trace_error(np.array([r["t"] for r in rec]),
+                                           np.array([r["v"] for r in rec]), j["t"], j["v"],
+                                           t_end)
+        out.append({"name": f"rolling grid: mean worst speed error with rolling {rolling:g}",
+                    "unit": "1", "torcs": None, "jaxsim": float(np.mean(list(errs.values()))),
+                    "rel_error": None, "tolerance": None, "ok": None,
+                    "per_manoeuvre": errs, "note": "--rolling-grid"})
+    return out
+
+
 def main() -> None:
     """Run everything, write the JSON and the plots."""
     ap = argparse.ArgumentParser(description=__doc__)
@@ -547,15 +594,24 @@ def main() -> None:
                     help="also the cornering manoeuvre's RMS trackPos difference for JAX cars "
                     "with each understeer gradient (rad per m/s^2), e.g. 0,0.002,0.004,0.006,"
                     "0.008,0.012: how sim_track.car.UNDERSTEER was fitted")
+    ap.add_argument("--rolling-grid", default="", metavar="C,C,...",
+                    help="also constant pedals from the grid and coasting, for JAX cars with "
+                    "each rolling resistance (in g), e.g. 0.0043,0.006,0.008,0.01,0.012,0.015:"
+                    " how sim_track.car.ROLLING was fitted (about 4 min more)")
     args = ap.parse_args()
-    try:
-        grid = [float(k) for k in args.understeer_grid.split(",") if k.strip()]
-    except ValueError:
-        ap.error(f"--understeer-grid: a comma list of numbers, got {args.understeer_grid!r}")
+    grids = {}
+    for flag in ("understeer_grid", "rolling_grid"):
+        text = getattr(args, flag)
+        try:
+            grids[flag] = [float(k) for k in text.split(",") if k.strip()]
+        except ValueError:
+            ap.error(f"--{flag.replace('_', '-')}: a comma list of numbers, got {text!r}")
+    grid = grids["understeer_grid"]
     t0 = time.time()
     metrics, traces = straight_line(args.quick)
     metrics += rpm_in_gears(args.quick)
     metrics += part_throttle(args.quick)
+    metrics += rolling_fit(grids["rolling_grid"])
     laps, lap_traces = scripted_laps(args.quick)
     metrics += laps
     traces.update(lap_traces)

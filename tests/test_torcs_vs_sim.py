@@ -86,3 +86,16 @@ def test_cornering_limit_and_path_difference_helpers():
     jp = np.array([0.0, 0.4])  # interpolated: 0.16 / 0.2 / 0.26 at 160 / 200 / 260 m
     want = np.sqrt(np.mean(np.square([0.16 + 0.4, 0.2 - 0.7, 0.26 - 0.2])))
     assert _rms_pos_diff(d, p, jd, jp) == pytest.approx(want)
+
+
+def test_worst_trace_error_and_an_empty_rolling_grid():
+    from benchmarks.sim_vs_torcs import rolling_fit, worst_trace_error
+
+    tt = np.array([0.0, 1.0, 2.0])
+    tv = np.array([0.0, 100.0, 100.0])
+    jt = np.array([0.0, 2.0])
+    jv = np.array([0.0, 90.0])  # 22.5 at 0.5 s (TORCS 50), 45 at 1 s (100), 67.5 at 1.5 s
+    # relative to max(TORCS, 20 km/h); the worst sample is 1 s: |45 - 100| / 100
+    assert worst_trace_error(tt, tv, jt, jv, 2.0) == pytest.approx(0.55)
+    assert worst_trace_error(tt, tv, jt, jv, 0.5) == pytest.approx(27.5 / 50)
+    assert rolling_fit([]) == []  # no grid: no TORCS runs
