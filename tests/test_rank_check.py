@@ -1,0 +1,45 @@
+"""The rank check's pieces: the drawn sets, the correlation, the table (no training here)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from benchmarks.rank_check import draw_sets, markdown, rank_correlation
+from woa_jax.report import REFERENCE_HP
+from woa_jax.space import preset
+
+
+def test_sets_start_with_the_reference_and_stay_in_the_space():
+    vals = draw_sets(6, seed=3)
+    assert all(len(v) == 6 for v in vals.values())
+    assert {n: v[0] for n, v in vals.items()} == pytest.approx(REFERENCE_HP)
+    space = preset("wide")
+    for n, dim in space.dims.items():
+        assert np.all((vals[n][1:] >= dim.lo) & (vals[n][1:] <= dim.hi)), n
+    again, other = draw_sets(6, seed=3), draw_sets(6, seed=4)
+    assert all(np.array_equal(vals[n], again[n]) for n in vals)
+    assert not np.array_equal(vals["actor_lr"], other["actor_lr"])
+    with pytest.raises(SystemExit, match="--sets"):
+        draw_sets(1, seed=0)
+
+
+def test_rank_correlation():
+    a = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    assert rank_correlation(a, a ** 3)["spearman_rho"] == pytest.approx(1.0)
+    assert rank_correlation(a, -a)["spearman_rho"] == pytest.approx(-1.0)
+    # one swap of neighbours among five: 1 - 6 * 2 / (5 * 24)
+    r = rank_correlation(a, np.array([2.0, 1.0, 3.0, 4.0, 5.0]))
+    assert r["spearman_rho"] == pytest.approx(0.9)
+    assert 0.0 < r["p_value"] < 0.1
+    assert rank_correlation(a, np.ones(5)) == {"spearman_rho": None, "p_value": None}
+
+
+def test_table_ranks_each_backend_by_fitness():
+    vals = draw_sets(3, seed=0)
+    fit = {"jaxsim": np.array([10.0, 30.0, 20.0]), "torcs": np.array([5.0, 1.0, 9.0])}
+    md = markdown(vals, fit, rank_correlation(fit["jaxsim"], fit["torcs"]))
+    rows = [ln for ln in md.splitlines() if ln.startswith("| ")][1:]
+    assert rows[0].startswith("| reference") and rows[0].endswith("10 (3) | 5 (2) |")
+    assert rows[1].endswith("30 (1) | 1 (3) |")
+    assert "Spearman's rho between backends: -0.500" in md
