@@ -7,7 +7,8 @@ Same inputs in both backends: a launch at full throttle from the grid (speed and
 trace), coasting in gear from 200 km/h (drag and engine braking), rpm in each gear at fixed
 speeds, and the project's scripted driver (``sim_track.scripted``) for a lap of Aalborg and
 of Alpine-1 (lap time, distance), and a trained agent of issue 16's benchmark driving
-Alpine-1 greedily (closed loop: mean and top speed, time at the shift thresholds), and the
+Alpine-1 greedily (closed loop: mean and top speed, time at the shift thresholds; and its
+greedy distance from the line on both tracks, TORCS against the JAX car), and the
 scripted driver's steering at held speeds through Aalborg's first three corners (the
 cornering limit per corner, and the path's trackPos in both backends).
 Straight-line manoeuvres run on e-track-2's 600 m start
@@ -18,8 +19,8 @@ the JAX car starts those manoeuvres at TORCS's speed. The JAX car steps 0.02 s, 
 own period (0.020-0.022 s): traces are compared at the same simulated times.
 
 Writes ``benchmarks/results/sim_vs_torcs.json`` (``metrics``: name, unit, torcs, jaxsim,
-rel_error, tolerance, ok; ``pending``: what is not measured yet) and overlay plots next to
-it. Tolerances are issue 13's: speed traces within 10 % at every sample (relative to
+rel_error, tolerance, ok; ``elsewhere``: what another benchmark measures) and overlay plots
+next to it. Tolerances are issue 13's: speed traces within 10 % at every sample (relative to
 max(TORCS speed, 20 km/h), so a trace near standstill is not judged on km/h fractions),
 stopping distances and the cornering limit within 10 %, rpm within 5 % in the same gear,
 scripted lap times within 5 %.
@@ -301,11 +302,13 @@ def scripted_laps(quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     return out, traces
 
 
+# issue 16's best recipe on this car (64-unit nets, 300k steps); whale 2 laps Aalborg on it
 AGENT = Path(__file__).parent / "results" / "agents" / (
-    "learning_nets64_steer_free_preact_brake_300k.agent.msgpack")
+    "learning_car2_sfpb_ref_rules_buf300k_300k.agent.msgpack")
+AGENT_WHALE = 2
 
 
-def agent_closed_loop(quick: bool, agent_path: Path = AGENT, whale: int = 0
+def agent_closed_loop(quick: bool, agent_path: Path = AGENT, whale: int = AGENT_WHALE
                       ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """A trained agent (issue 16's benchmark) greedily from Alpine-1's start line in both
     backends: its mean and top speed, and the steps spent within 1 km/h of a shift threshold
@@ -351,6 +354,30 @@ def agent_closed_loop(quick: bool, agent_path: Path = AGENT, whale: int = 0
             "torcs": near(tv), "jaxsim": near(jv), "rel_error": None, "tolerance": None,
             "ok": None, "note": f"reported, no tolerance; agent {agent_path.name} #{whale}"}]
     return out, {"agent": (DT * np.arange(len(tv)), tv, DT * np.arange(len(jv)), jv)}
+
+
+def transfer_ratio_metric(name: str, torcs_m: float, jax_m: float) -> dict[str, Any]:
+    """Issue 13's transfer point: the greedy distance in TORCS at least 80 % of the JAX
+    car's (rel_error: the shortfall below the JAX car's distance, 0 when TORCS drives as far
+    or farther)."""
+    rel = max(0.0, 1.0 - torcs_m / jax_m) if jax_m > 0 else 1.0
+    return {"name": name, "unit": "m", "torcs": float(torcs_m), "jaxsim": float(jax_m),
+            "rel_error": float(rel), "tolerance": 0.2, "ok": bool(rel <= 0.2)}
+
+
+def agent_transfer(quick: bool, agent_path: Path = AGENT, whale: int = AGENT_WHALE
+                   ) -> list[dict[str, Any]]:
+    """The trained agent's greedy episode from the start line of each track in both backends
+    (the paper's rules; up to 10,000 steps, --quick 2,000), as benchmarks.agent_transfer
+    drives it: TORCS's distance against the JAX car's."""
+    from benchmarks.agent_transfer import drive
+
+    n = 2_000 if quick else 10_000
+    row = drive(agent_path, n)[whale]
+    return [transfer_ratio_metric(
+        f"trained agent, {name}, greedy from the line ({n:,} steps at most): distance",
+        row[f"torcs_{key}_distance_m"], row[f"jaxsim_{key}_distance_m"])
+        for name, key in (("aalborg", "aalborg"), ("alpine-1", "alpine"))]
 
 
 # Aalborg's first corners (centreline radius; sim_track.tracks sub-segments): the windows of
@@ -620,6 +647,7 @@ def main() -> None:
     traces.update(corner_traces)
     agent, agent_traces = agent_closed_loop(args.quick)
     metrics += agent
+    metrics += agent_transfer(args.quick)
     traces.update(agent_traces)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     pngs = plots(traces, RESULTS.parent)
@@ -631,12 +659,10 @@ def main() -> None:
         "wall_s": round(time.time() - t0, 1),
         "metrics": metrics,
         "cornering_table": corner_table,
-        "pending": [
-            {"name": "policy trained on the JAX car, greedy distance in TORCS / on the JAX car",
-             "status": "pending", "note": "TODO: needs the learning benchmark's trained "
-                                          "policies (another engineer's work)"},
+        "elsewhere": [
             {"name": "rank check: Spearman correlation of >= 6 hyperparameter sets' fitness "
-                     "between backends", "status": "pending", "note": "TODO: as above"},
+                     "between backends", "where": "python -m benchmarks.rank_check "
+                                                  "(benchmarks/results/rank_check.json)"},
         ],
         "plots": pngs,
     }

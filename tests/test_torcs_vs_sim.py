@@ -99,3 +99,14 @@ def test_worst_trace_error_and_an_empty_rolling_grid():
     assert worst_trace_error(tt, tv, jt, jv, 2.0) == pytest.approx(0.55)
     assert worst_trace_error(tt, tv, jt, jv, 0.5) == pytest.approx(27.5 / 50)
     assert rolling_fit([]) == []  # no grid: no TORCS runs
+
+
+def test_transfer_ratio_metric():
+    from benchmarks.sim_vs_torcs import transfer_ratio_metric
+
+    ok = transfer_ratio_metric("x", torcs_m=850.0, jax_m=1000.0)
+    assert ok["ok"] and ok["rel_error"] == pytest.approx(0.15)
+    assert not transfer_ratio_metric("x", torcs_m=790.0, jax_m=1000.0)["ok"]
+    farther = transfer_ratio_metric("x", torcs_m=5101.0, jax_m=4355.0)
+    assert farther["ok"] and farther["rel_error"] == 0.0
+    assert not transfer_ratio_metric("x", torcs_m=10.0, jax_m=0.0)["ok"]
