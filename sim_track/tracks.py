@@ -10,7 +10,9 @@ sub-segments are merged greedily into one primitive, a straight line (straights 
 heading) or a circular arc (through the edge's start, middle and end, turning at most 90
 degrees), as long as it fits both edges within ``EDGE_TOL_M`` (2 cm) at every sub-segment
 end and middle. Constant-radius curves merge exactly; spirals (``end radius``) merge into
-a few arcs. For every sub-segment the track stores the indices of the edge primitives within
+a few arcs. Each primitive reaches ``EDGE_OVERLAP_M`` past both ends, so that float32
+round-off in the ray tests opens no gap where two primitives meet. For every sub-segment
+the track stores the indices of the edge primitives within
 ``[s - WINDOW_BACK_M, s + WINDOW_AHEAD_M]`` of it (a static-width window, padded by repeating
 an entry), so a ray only tests the edges near the car.
 """
@@ -35,6 +37,7 @@ WINDOW_AHEAD_M = 220.0
 MAX_STEP_M = 2.0  # the farthest a car moves in one 20 ms step (360 km/h)
 MAX_ARC_SWEEP = np.pi / 2
 EDGE_TOL_M = 0.02
+EDGE_OVERLAP_M = 0.05  # each primitive reaches this far past its ends: no float32 gaps
 _FAR = 1.0e6
 
 
@@ -48,8 +51,9 @@ class Track:
     ``half_width_left/right`` are the road half-widths (m; trackPos = +/-1 at the edges).
     Edge primitives: lines ``line_a`` (start, [L, 2 sides, 2]) and ``line_e`` (vector);
     arcs ``arc_c`` (centre), ``arc_r`` (radius), ``arc_a``/``arc_b`` (start/end radial
-    vectors), ``arc_o`` (+1 counter-clockwise, -1 clockwise). ``line_win``/``arc_win``
-    [N, W] index the primitives near each sub-segment. ``loc_offsets`` [C] are the
+    vectors), ``arc_o`` (+1 counter-clockwise, -1 clockwise); both kinds reach
+    ``EDGE_OVERLAP_M`` past the primitive's ends. ``line_win``/``arc_win`` [N, W] index the
+    primitives near each sub-segment. ``loc_offsets`` [C] are the
     sub-segments (relative to the last one, nearest first) searched to localise the car:
     enough to cover ``MAX_STEP_M`` of travel either way on this track's shortest pieces.
     """
@@ -148,6 +152,12 @@ def _primitives(sub: SubSegments, hw: float, tol: float) -> list[tuple[int, int,
     return runs
 
 
+def _rotate(v: np.ndarray, a: float) -> np.ndarray:
+    """Vector ``v`` rotated by ``a`` rad (counter-clockwise)."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
 def _edges(sub: SubSegments, runs: list[tuple[int, int, tuple]], hw: float
            ) -> dict[str, np.ndarray]:
     """Left/right edge geometry of each primitive (float64)."""
@@ -161,13 +171,18 @@ def _edges(sub: SubSegments, runs: list[tuple[int, int, tuple]], hw: float
         p0 = np.array([sub.x[i], sub.y[i]])
         if fit[0] == "line":
             t0 = np.array([np.cos(h0), np.sin(h0)])
-            a = p0[None, :] + offsets[:, None] * n0[None, :]
-            lines.append((s0, length, a, np.repeat((length * t0)[None, :], 2, 0)))
+            a = p0[None, :] + offsets[:, None] * n0[None, :] - EDGE_OVERLAP_M * t0
+            e = (length + 2.0 * EDGE_OVERLAP_M) * t0
+            lines.append((s0, length, a, np.repeat(e[None, :], 2, 0)))
         else:
             sides, orient = fit[1], fit[2]
+            turn = [orient * EDGE_OVERLAP_M / sd[1] for sd in sides]
             arcs.append((s0, length, np.stack([sd[0] for sd in sides]),
                          np.array([sd[1] for sd in sides]),
-                         np.stack([sd[2] for sd in sides]), np.stack([sd[3] for sd in sides]),
+                         np.stack([_rotate(sd[2], -da) for sd, da in zip(sides, turn,
+                                                                           strict=True)]),
+                         np.stack([_rotate(sd[3], da) for sd, da in zip(sides, turn,
+                                                                          strict=True)]),
                          orient))
     out: dict[str, np.ndarray] = {}
     if not lines:  # keep shapes non-empty: a degenerate line far away is never hit
