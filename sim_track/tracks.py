@@ -8,7 +8,7 @@ stacks them, so one jitted program can ``vmap`` over tracks.
 Road edges (for the rangefinders) are built from the sub-segments: runs of consecutive
 sub-segments are merged greedily into one primitive, a straight line (straights of one
 heading) or a circular arc (through the edge's start, middle and end, turning at most 90
-degrees), as long as it fits both edges within ``EDGE_TOL_M`` (2 cm) at every sub-segment
+degrees), as long as it fits both edges within ``EDGE_TOL_M`` (3 mm) at every sub-segment
 end and middle. Constant-radius curves merge exactly; spirals (``end radius``) merge into
 a few arcs. Each primitive reaches ``EDGE_OVERLAP_M`` past both ends, so that float32
 round-off in the ray tests opens no gap where two primitives meet. For every sub-segment
@@ -36,7 +36,7 @@ WINDOW_BACK_M = 30.0
 WINDOW_AHEAD_M = 220.0
 MAX_STEP_M = 2.0  # the farthest a car moves in one 20 ms step (360 km/h)
 MAX_ARC_SWEEP = np.pi / 2
-EDGE_TOL_M = 0.02
+EDGE_TOL_M = 0.003
 EDGE_OVERLAP_M = 0.05  # each primitive reaches this far past its ends: no float32 gaps
 _FAR = 1.0e6
 
