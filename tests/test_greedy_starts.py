@@ -47,10 +47,10 @@ def test_arrival_speed_drives_each_speed_and_ranks_q_against_the_return(tmp_path
     for r in rows:
         assert len(r["q"]) == len(r["return"]) == len(r["metres"]) == 3
         assert r["q_best_kmh"] in (40, 80, 120) and -1.0 <= r["spearman_q_return"] <= 1.0
-    # whale 0 never brakes: from 40 km/h it gets round the first corner (~60 m ahead),
-    # from 120 km/h it leaves the road there; whale 2 brakes and gets round from both
-    assert rows[0]["metres"][0] > 150 > 100 > rows[0]["metres"][2]
-    assert min(rows[2]["metres"]) > 150
+    # on today's car (issue 13's refit of 2026-12-21: stronger part throttle) whale 0, which
+    # never brakes, leaves the road at the first corner (~60 m ahead) from every speed;
+    # whale 2 brakes and gets round from all three
+    assert max(rows[0]["metres"]) < 100 < 150 < min(rows[2]["metres"])
 
 
 def test_arrival_summary_counts_the_whales_that_prefer_leaving_the_road():
