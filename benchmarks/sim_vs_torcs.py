@@ -572,10 +572,9 @@ PEDALS = ((1.0, 0.0), (0.7, 0.0), (0.7, 0.021), (1.0, 0.021), (0.4, 0.0))
 
 def worst_trace_error(tt: np.ndarray, tv: np.ndarray, jt: np.ndarray, jv: np.ndarray,
                       t_end: float) -> float:
-    """The largest relative speed error at 0.5 s samples up to ``t_end`` (as trace_metric)."""
+    """trace_metric's worst relative speed error at 0.5 s samples up to ``t_end``."""
     ts = np.arange(0.5, min(t_end, tt[-1]) + 1e-6, 0.5)
-    a, b = np.interp(ts, tt, tv), np.interp(ts, jt, jv)
-    return float((np.abs(b - a) / np.maximum(np.abs(a), 20.0)).max())
+    return trace_metric("", ts, tv, tt, jv, jt)["rel_error"]
 
 
 def rolling_fit(grid: list[float]) -> list[dict[str, Any]]:
