@@ -106,13 +106,21 @@ def test_known_answers(full_run):
         v = result["final"][which]["runs"][0]["validation"]
         assert v["episode_reward"] == [H, H] and v["episode_steps"] == [H, H]
         assert v["mean_reward_per_step"] == [1.0, 1.0]
+        drive = result["final"][which]["runs"][0]["train_track_drive"]  # one greedy episode
+        assert drive["episode_reward"] == [H] and drive["episode_steps"] == [H]
     assert result["final"]["reference"]["hparams"]["batch_size"] == 64
     best = result["search"]["best_values"]
     assert result["final"]["optimised"]["hparams"]["batch_size"] == best["batch_size"]
     sp.preset("wide").bounds_check(best)
     for name in ("report.md", "table5.md", "table6.csv", "whales.json", "fig7_validation.png",
-                 "config.toml", "result.json", "final/actors.msgpack"):
+                 "config.toml", "result.json", "final/actors.msgpack",
+                 "final/agents.agent.msgpack"):
         assert (d / name).stat().st_size > 0, name
+    from ddpg_jax.checkpoint import load_agent
+
+    agents = load_agent(d / "final" / "agents.agent.msgpack")  # optimised, then reference
+    assert agents.hp.batch_size.tolist() == [best["batch_size"], 64]
+    assert agents.config.actor_hidden == (8,)
     assert not list(d.glob("evals/*/state.msgpack"))  # finished trainings drop their state
 
 
@@ -196,8 +204,15 @@ def test_engine_passes_random_start_per_purpose():
     eng = experiment.Engine(cfg, env_factory=factory)
     eng._env(eng.env_factory, cfg.train_track, cfg.max_steps, 2, "train")
     eng._env(eng.val_env_factory, cfg.val_track, cfg.val_max_steps, 2, "validate")
+    eng._env(eng.val_env_factory, cfg.train_track, cfg.val_max_steps, 2, "drive")
     assert calls == [("aalborg", H, 2, "train", {}),
-                     ("alpine-1", H, 2, "validate", {"random_start": True})]
+                     ("alpine-1", H, 2, "validate", {"random_start": True}),
+                     ("aalborg", H, 2, "drive", {})]  # from the start line, always
+    calls.clear()
+    ref = experiment.Engine(cfg.replace(episode_rules="reference"), env_factory=factory)
+    ref._env(ref.env_factory, cfg.train_track, cfg.max_steps, 2, "train")
+    ref._env(ref.val_env_factory, cfg.train_track, cfg.val_max_steps, 2, "drive")
+    assert [c[4] for c in calls] == [{"rules": "reference"}, {}]  # the drive: paper rules
     calls.clear()
     fly = experiment.Engine(cfg.replace(start_speed_kmh=150.0, val_random_start=False),
                             env_factory=factory)

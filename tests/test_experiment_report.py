@@ -157,13 +157,29 @@ def test_driving_section_states_metres_and_laps(result):
     result["track_lengths_m"] = {track: 1000.0}
     result["final"]["optimised"]["runs"][0]["validation"]["episode_distance"] = [10.0, 1500.0]
     text = report.driving_markdown(result)
-    assert "1,500 m (1.50 laps)" in text and "At least one agent completed a lap." in text
+    assert "1,500 m (1.50 laps)" in text
+    assert f"At least one agent completed a lap of {track}." in text
     for r in result["final"]["optimised"]["runs"]:
         r["validation"]["episode_distance"] = [10.0, 420.0]
     text = report.driving_markdown(result)
-    assert "No agent completed a lap (the longest episode: 420 m)" in text
+    assert f"No agent completed a lap of {track} (the longest episode: 420 m)" in text
     assert "learned to drive" not in report.report_markdown(result, *report.table5(result),
                                                             *report.table6(result))
+
+
+def test_driving_section_on_the_training_track(result):
+    """The greedy episode from the training track's start line gets its own section."""
+    cfg = result["config"]
+    result["track_lengths_m"] = {cfg["val_track"]: 1000.0, cfg["train_track"]: 2000.0}
+    for w in report.SETS:
+        for r in result["final"][w]["runs"]:
+            r["train_track_drive"] = {"episode_distance": [150.0]}
+    result["final"]["reference"]["runs"][-1]["train_track_drive"] = {"episode_distance": [2100.0]}
+    text = report.driving_markdown(result)
+    head = text.index("## Driving: greedy on " + cfg["train_track"])
+    assert head < text.index("## Driving: greedy on " + cfg["val_track"])
+    assert "2,100 m (1.05 laps)" in text
+    assert f"At least one agent completed a lap of {cfg['train_track']}." in text
 
 
 def test_bound_share_of_the_search_in_report(result, tmp_path):

@@ -48,3 +48,25 @@ def test_validation_runs_the_converged_behaviour_policy(noise, explore_steps, ep
         greedy = ENV.reward(obs0, actor_apply(actor, obs0, tr.config))
         if noise == "torcs":  # the old validation (the bare actor) would differ
             assert abs(float(greedy) - float(val["episode_reward"][i, 0])) > 1e-3
+
+
+def test_drive_runs_one_episode_on_the_training_track():
+    calls = []
+
+    def recording(track, max_steps, n, purpose, **kw):
+        calls.append((track, purpose, kw))
+        return factory(track, max_steps, n, purpose)
+
+    cfg = C.resolve("smoke", dict(episodes=4, max_steps=1, warmup_steps=2, chunk_steps=2,
+                                  val_episodes=3, val_max_steps=1, actor_hidden=(8,),
+                                  critic_hidden=(8, 8), buffer_size=512, progress=False,
+                                  random_start=True, val_random_start=True))
+    eng = experiment.Engine(cfg, env_factory=recording)
+    tr = eng.trainer(2, 64)
+    st = tr.run(HParams.reference(2), jax.random.key(0))
+    calls.clear()
+    drive = eng.evaluate(jax.random.key(1), tr, st, purpose="drive")
+    val = eng.evaluate(jax.random.key(1), tr, st)
+    assert calls == [(cfg.train_track, "drive", {}),
+                     (cfg.val_track, "validate", {"random_start": True})]
+    assert drive["episode_reward"].shape == (2, 1) and val["episode_reward"].shape == (2, 3)

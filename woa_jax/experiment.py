@@ -55,6 +55,7 @@ from woa_jax.rundir import atomic_write_bytes, atomic_write_json, read_json
 CONFIG_FILE = "config.toml"
 SEARCH_FILE = "search.json"
 FINAL_FILE = "final.json"
+AGENTS_FILE = "agents.agent.msgpack"  # under final/: ddpg_jax.checkpoint.save_agent
 RESULT_FILE = "result.json"
 TIMING_FILE = "timing.json"
 
@@ -215,13 +216,16 @@ class Engine:
         self._envs: list[Any] = []
 
     def _env(self, factory: EnvFactory, track: str, max_steps: int, n: int, purpose: str):
-        random = self.cfg.random_start if purpose == "train" else self.cfg.val_random_start
+        random = {"train": self.cfg.random_start,
+                  "validate": self.cfg.val_random_start}.get(purpose, False)
         extra = {"random_start": True} if random else {}
         if purpose == "train" and self.cfg.start_speed_kmh > 0:
             from sim_track.env import flying_starts
 
             extra = flying_starts(self.cfg.start_speed_kmh)
-        if self.cfg.episode_rules != "paper" or self.cfg.no_progress_steps >= 0:
+        # the drive keeps the paper's rules: a lap counts only if the car never left the road
+        if purpose != "drive" and (self.cfg.episode_rules != "paper"
+                                   or self.cfg.no_progress_steps >= 0):
             extra.update(env_rules(self.cfg))  # (custom factories need not know rules)
         benv, params = factory(track, max_steps, n, purpose, **extra)
         self._envs.append(benv)
@@ -247,17 +251,24 @@ class Engine:
                                                     params)
         return self._trainers[k]
 
-    def evaluate(self, key: jax.Array, trainer: Any, state: Any) -> dict[str, np.ndarray]:
-        """Greedy validation of every lane of a trained state: arrays [n, val_episodes]."""
-        benv, params = self._env(self.val_env_factory, self.cfg.val_track,
-                                 self.cfg.val_max_steps, int(state.hp.actor_lr.shape[0]),
-                                 "validate")
+    def evaluate(self, key: jax.Array, trainer: Any, state: Any,
+                 purpose: str = "validate") -> dict[str, np.ndarray]:
+        """Greedy episodes of every lane of a trained state: arrays [n, episodes].
+
+        purpose "validate": cfg.val_episodes on the validation track (the paper's
+        validation); "drive": one episode from the start line of the training track under
+        the paper's rules (does the agent lap the track it trained on without leaving the
+        road?). Both on the validation backend, at most cfg.val_max_steps steps.
+        """
+        track, episodes = ((self.cfg.val_track, self.cfg.val_episodes) if purpose == "validate"
+                           else (self.cfg.train_track, 1))
+        benv, params = self._env(self.val_env_factory, track, self.cfg.val_max_steps,
+                                 int(state.hp.actor_lr.shape[0]), purpose)
         from ddpg_jax.evaluate import evaluate
 
         # the policy training converged to: the actor plus what is left of the noise's mean
         out = evaluate(key, benv, params, state.learner.actor, trainer.config,
-                       n_episodes=self.cfg.val_episodes,
-                       explore_eps=trainer.explore_eps(state))
+                       n_episodes=episodes, explore_eps=trainer.explore_eps(state))
         return _eval_to_numpy(out)
 
 
@@ -521,19 +532,26 @@ class Experiment:
         self.progress.phase("validation")
         t0 = time.monotonic()
         val = self.engine.evaluate(jax.random.fold_in(self.root_key, 2), trainer, state)
+        drive = self.engine.evaluate(jax.random.fold_in(self.root_key, 3), trainer, state,
+                                     purpose="drive")
         self._add_time("validation_s", time.monotonic() - t0)
-        out = final_summary(values, res, val, s)
+        out = final_summary(values, res, val, s, drive)
         atomic_write_json(path, out)
         state_file = self.run_dir / "final" / "state.msgpack"
         if state_file.exists():
-            self._save_agents(state)
+            self._save_agents(state, trainer.config)
         return out
 
-    def _save_agents(self, state: Any) -> None:
-        """Keep the trained final agents' actor parameters (small) for later use."""
-        atomic_write_bytes(self.run_dir / "final" / "actors.msgpack",
-                           serialization.to_bytes(state.learner.actor))
-        (self.run_dir / "final" / "state.msgpack").unlink()
+    def _save_agents(self, state: Any, config: Any) -> None:
+        """Keep the trained final agents for later use: the actors' parameters, and the
+        agents with their config (``final/agents.agent.msgpack``, lanes: optimised seeds,
+        then reference seeds), which ``python -m benchmarks.agent_transfer`` drives."""
+        from ddpg_jax.checkpoint import agent_from_state, agent_to_bytes
+
+        final = self.run_dir / "final"
+        atomic_write_bytes(final / "actors.msgpack", serialization.to_bytes(state.learner.actor))
+        atomic_write_bytes(final / AGENTS_FILE, agent_to_bytes(agent_from_state(state, config)))
+        (final / "state.msgpack").unlink()
 
     # ---- stage 4: everything together ---------------------------------------------------
     def run(self) -> dict[str, Any]:
@@ -764,18 +782,26 @@ def _result_at_bound(result: Any, space: Any, best_values: dict[str, Any]) -> di
     return space.at_bound(unit)
 
 
+EPISODE_KEYS = ("episode_reward", "episode_steps", "episode_distance", "mean_reward_per_step")
+
+
 def final_summary(values: dict[str, np.ndarray], res: dict[str, np.ndarray],
-                  val: dict[str, np.ndarray], s: int) -> dict[str, Any]:
-    """Per set (optimised, reference): hyperparameters and, per seed, training and validation."""
+                  val: dict[str, np.ndarray], s: int,
+                  drive: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """Per set (optimised, reference): hyperparameters and, per seed, training, validation
+    and (``drive``) the greedy episode on the training track."""
     recs = records_from_results(-1, "final", values, res)
     out: dict[str, Any] = {}
     for j, which in enumerate(("optimised", "reference")):
         runs = []
         for seed in range(s):
             lane = j * s + seed
-            v = {k: np.asarray(val[k][lane]).tolist() for k in
-                 ("episode_reward", "episode_steps", "episode_distance", "mean_reward_per_step")}
-            runs.append({"seed": seed, "lane": lane, "train": recs[lane], "validation": v})
+            run = {"seed": seed, "lane": lane, "train": recs[lane],
+                   "validation": {k: np.asarray(val[k][lane]).tolist() for k in EPISODE_KEYS}}
+            if drive is not None:
+                run["train_track_drive"] = {k: np.asarray(drive[k][lane]).tolist()
+                                            for k in EPISODE_KEYS}
+            runs.append(run)
         out[which] = {"hparams": recs[j * s]["hparams"], "runs": runs}
     return out
 

@@ -114,28 +114,41 @@ def table6(result: dict[str, Any]) -> tuple[list[str], list[list[Any]]]:
 
 
 def driving_markdown(result: dict[str, Any]) -> str:
-    """What the validated agents drove, in metres and laps (never "learned to drive")."""
+    """What the final agents drove greedily, in metres and laps (never "learned to drive"):
+    the validation track (the paper's validation) and, where recorded, one episode from the
+    start line of the training track."""
     cfg = result["config"]
-    track = cfg["val_track"]
+    rules = cfg.get("episode_rules", "paper")
+    sections = [(cfg["val_track"], "validation", "the longest validation episode", rules)]
+    if any("train_track_drive" in r for w in SETS for r in result["final"][w]["runs"]):
+        sections.insert(0, (cfg["train_track"], "train_track_drive",
+                            "one greedy episode from the start line", "paper"))
+    lines: list[str] = []
+    for track, key, what, rule_set in sections:
+        lines += _driving_lines(result, track, key, what, rule_set, cfg["val_max_steps"])
+    return "\n".join(lines) + "\n"
+
+
+def _driving_lines(result: dict[str, Any], track: str, key: str, what: str, rules: str,
+                   max_steps: int) -> list[str]:
     lap = result.get("track_lengths_m", {}).get(track)
-    lines = ["## Driving: greedy validation on " + track, ""]
+    lines = ["## Driving: greedy on " + track, ""]
     if lap:
-        lines += [f"A lap of {track} is {lap:,.0f} m. Per seed: the longest validation episode "
-                  "and the laps it covers (an episode ends when the car leaves the rules "
-                  f"({cfg.get('episode_rules', 'paper')}) or after {cfg['val_max_steps']:,} "
-                  "steps).", ""]
+        lines += [f"A lap of {track} is {lap:,.0f} m. Per seed: {what} and the laps it covers "
+                  f"(an episode ends when the car breaks the rules ({rules}) or after "
+                  f"{max_steps:,} steps).", ""]
+    best = 0.0
     for which in SETS:
         parts = []
         for r in result["final"][which]["runs"]:
-            d = float(np.max(np.asarray(r["validation"]["episode_distance"], float)))
+            d = float(np.max(np.asarray(r[key]["episode_distance"], float)))
+            best = max(best, d)
             parts.append(f"{d:,.0f} m" + (f" ({d / lap:.2f} laps)" if lap else ""))
         lines.append(f"- {which}: " + ", ".join(parts))
     if lap:
-        best = max(float(np.max(np.asarray(r["validation"]["episode_distance"], float)))
-                   for w in SETS for r in result["final"][w]["runs"])
-        lines += ["", "At least one agent completed a lap." if best >= lap else
-                  f"No agent completed a lap (the longest episode: {best:,.0f} m)."]
-    return "\n".join(lines) + "\n"
+        lines += ["", f"At least one agent completed a lap of {track}." if best >= lap else
+                  f"No agent completed a lap of {track} (the longest episode: {best:,.0f} m)."]
+    return lines + [""]
 
 
 def write_table(out_dir: Path, name: str, header: list[str], rows: list[list[Any]]) -> None:
@@ -343,6 +356,9 @@ def report_markdown(result: dict[str, Any], h5, r5, h6, r6,
               "- `whales.json` (with learning curves) and `whales.csv`: every whale's record",
               "- `stats.json`: the statistics of optimised vs reference above",
               "- `result.json`: everything this report is made from",
+              "- `final/agents.agent.msgpack`: the final agents (optimised seeds, then "
+              "reference seeds); drive them in both backends with `python -m "
+              "benchmarks.agent_transfer RUN_DIR/final/agents.agent.msgpack`",
               ""]
     lines += ["## Seeds", ""] + [f"- {k}: {v}" for k, v in result.get("seeds", {}).items()]
     lines += torcs_lines(result.get("torcs_pools"))
