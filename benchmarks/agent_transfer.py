@@ -19,7 +19,7 @@ import json
 import time
 from pathlib import Path
 
-from benchmarks.learning import greedy, torcs_greedy
+from benchmarks.learning import car_options, greedy, torcs_greedy
 
 RESULTS = Path(__file__).parent / "results"
 TRACKS = ("aalborg", "alpine-1")
@@ -48,14 +48,15 @@ def write_results(out: Path, payload: dict, title: str, table: str) -> None:
     print(f"wrote {out} and {out.with_suffix('.md')}")
 
 
-def drive(path: Path, max_steps: int) -> list[dict]:
-    """Every whale of one agent file on both tracks and both backends."""
+def drive(path: Path, max_steps: int, env_kw: dict | None = None) -> list[dict]:
+    """Every whale of one agent file on both tracks and both backends (``env_kw``: car
+    options of both backends, e.g. the gearbox's hysteresis)."""
     from ddpg_jax.checkpoint import load_agent
 
     ag = load_agent(path)
     rows: list[dict] = []
-    res = {(b, t): (greedy if b == "jaxsim" else torcs_greedy)(ag.actor, ag.config, t, {},
-                                                                 max_steps)
+    res = {(b, t): (greedy if b == "jaxsim" else torcs_greedy)(ag.actor, ag.config, t,
+                                                                 env_kw or {}, max_steps)
            for b in ("jaxsim", "torcs") for t in TRACKS}
     n = len(res[("jaxsim", "aalborg")]["distance_m"])
     for i in range(n):
@@ -97,13 +98,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="the first file, 2,000 steps")
     ap.add_argument("--max-steps", type=int, default=None, help="greedy episode cap "
                     "(default 10,000; --quick 2,000)")
+    ap.add_argument("--gear-down-margin", type=float, default=0.0, metavar="KMH",
+                    help="the gearbox's hysteresis in both backends (default 0: gym_torcs' "
+                    "rule); drive agents with the gearbox they trained with")
     ap.add_argument("--out", default=str(RESULTS / "agent_transfer.json"))
     args = ap.parse_args(argv)
     files, max_steps = agent_files(args.agents, args.quick, args.max_steps)
     t0 = time.perf_counter()
-    rows = [r for f in files for r in drive(f, max_steps)]
+    env_kw = car_options(args)
+    rows = [r for f in files for r in drive(f, max_steps, env_kw)]
     write_results(Path(args.out), {
-        "benchmark": "agent_transfer", "quick": args.quick, "agents": rows,
+        "benchmark": "agent_transfer", "quick": args.quick, "env": env_kw, "agents": rows,
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
         "wall_s": round(time.perf_counter() - t0, 1)},
         "Saved agents, greedy, on both backends", markdown(rows))

@@ -213,6 +213,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--flying-start", type=float, default=None, metavar="KMH",
                     help="training episodes start at one of 1,024 points of Aalborg, rolling "
                     "at 0..KMH km/h (JAX car only; greedy evaluation still from the line)")
+    ap.add_argument("--gear-down-margin", type=float, default=0.0, metavar="KMH",
+                    help="the gearbox's hysteresis in both backends (sim_track.gearbox): shift "
+                    "down only this far below a threshold (default 0: gym_torcs' rule)")
     ap.add_argument("--buffer", type=int, default=100_000, metavar="N",
                     help="replay capacity per whale (default 100,000, the paper's)")
     ap.add_argument("--starts", type=int, default=0, metavar="K",
@@ -242,6 +245,12 @@ def nets(arg: str) -> tuple[tuple[int, ...], tuple[int, int]]:
         return (300, 300), (600, 600)
     w = int(arg)
     return (w, w), (w, w)
+
+
+def car_options(args: Any) -> dict:
+    """The env keywords of the car options given (both backends take them)."""
+    m = getattr(args, "gear_down_margin", 0.0)
+    return {"gear_down_margin_kmh": m} if m else {}
 
 
 def greedy(actors: Any, cfg: Any, track: str, env_kw: dict, max_steps: int = 10_000,
@@ -406,6 +415,8 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
         ddpg_kw["warmup_actions"] = args.warmup_actions
     if args.no_progress_steps is not None:
         env_kw = {**env_kw, "no_progress_steps": args.no_progress_steps}
+    car_kw = car_options(args)  # every env of this variant, the evaluations' too
+    env_kw = {**env_kw, **car_kw}
     if args.stochastic_brake is not None:
         ddpg_kw["stochastic_brake"] = args.stochastic_brake
     for field, v in (("brake_burst_rate", args.brake_burst_rate),
@@ -459,9 +470,9 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
         res = tr.results(st)
         ev_a = greedy(st.learner.actor, cfg, "aalborg", env_kw)
         ev_b = greedy(st.learner.actor, cfg, "alpine-1", env_kw)
-        strict = {} if not env_kw else (greedy(st.learner.actor, cfg, "aalborg", {}),
-                                        greedy(st.learner.actor, cfg, "alpine-1", {}))
-        robust = (greedy_from_starts(st.learner.actor, cfg, {}, args.starts)
+        strict = {} if env_kw == car_kw else (greedy(st.learner.actor, cfg, "aalborg", car_kw),
+                                              greedy(st.learner.actor, cfg, "alpine-1", car_kw))
+        robust = (greedy_from_starts(st.learner.actor, cfg, car_kw, args.starts)
                   if args.starts else [{}] * n)
         for i, (h, s) in enumerate(whales):
             dist = res["episode_distance"][i][res["episode_mask"][i]]

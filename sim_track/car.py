@@ -4,7 +4,8 @@ State (car frame: u forward, v to the left): pose x, y, yaw; u, v; yaw rate r; g
 left in a gear shift; engine speed omega; the four wheel speeds. One step of ``dt``
 (semi-implicit Euler):
 
-- Gear: ``sim_track.gearbox.gear_for(3.6 u)``, the rule both backends use. A gear change
+- Gear: ``sim_track.gearbox.gear_for(3.6 u)``, the rule both backends use (from the current
+  gear, with ``gear_down_margin_kmh`` of hysteresis, 0 by default). A gear change
   starts a shift of ``shift_time`` s during which the engine does not drive (TORCS's clutch),
   and, as in TORCS, the next gear request waits until that shift is over (``_shift``).
 - Engine: ``w_e = max(idle, u / r_rear * ratio)``; full-throttle torque
@@ -98,6 +99,7 @@ class CarParams:
     drive_slip: jax.Array
     yaw_grip: jax.Array
     understeer: jax.Array
+    gear_down_margin_kmh: jax.Array  # the gearbox's hysteresis (sim_track.gearbox); 0: none
 
 
 # ---- car1-trb1 (Debian torcs-data 1.3.7, /usr/share/games/torcs/) -----------------------
@@ -242,7 +244,7 @@ def default_car(**overrides: float) -> CarParams:
         drag=DRAG, rolling=ROLLING, rolling_offroad=ROLLING_OFFROAD,
         rear_weight=1.0 - FRONT_WEIGHT, cg_height=CG_HEIGHT_M,
         slip_tau=0.05, slip_gain=SLIP_GAIN, drive_slip=DRIVE_SLIP, yaw_grip=1.15,
-        understeer=UNDERSTEER,
+        understeer=UNDERSTEER, gear_down_margin_kmh=gearbox.GEAR_DOWN_MARGIN_KMH,
     )
     unknown = set(overrides) - set(base)
     if unknown:
@@ -295,9 +297,10 @@ def car_at_speed(x: jax.Array, y: jax.Array, yaw: jax.Array, u: jax.Array, car: 
 
 
 def _gear(gear: jax.Array, u: jax.Array, car: CarParams) -> jax.Array:
-    """The shared gearbox rule (``sim_track.gearbox``) at speed u (m/s); gears 1..6."""
-    del gear, car
-    return gearbox.gear_for(u * 3.6, xp=jnp)
+    """The shared gearbox rule (``sim_track.gearbox``) at speed u (m/s) from ``gear``;
+    gears 1..6."""
+    return gearbox.gear_for(u * 3.6, xp=jnp, current=gear,
+                            down_margin_kmh=car.gear_down_margin_kmh)
 
 
 def _shift(st: CarState, u: jax.Array, car: CarParams, dt: jax.Array

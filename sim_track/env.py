@@ -156,12 +156,14 @@ class SimTrackEnv:
         rules: str | rules_lib.EpisodeRules = "paper",
         offroad_ends: bool | None = None,
         barrier_track_pos: float | None = None,
+        gear_down_margin_kmh: float | None = None,
     ) -> EnvParams:
         """Build EnvParams (host side, once): track by name/path or a :class:`Track`.
 
         ``rules``: a rule-set name of ``sim_track.rules.RULE_SETS`` ("paper", the default,
         or "reference") or an EpisodeRules; ``max_steps`` and the rule keywords given (not
-        None) replace its fields (the sets' max_steps is 10,000).
+        None) replace its fields (the sets' max_steps is 10,000). ``gear_down_margin_kmh``
+        (not None) replaces the car's gearbox hysteresis (``sim_track.gearbox``).
         """
         trk = load_track(track) if isinstance(track, str) else track
         angles = np.asarray(rangefinder_angles_deg, dtype=np.float64)
@@ -177,6 +179,11 @@ class SimTrackEnv:
                             no_progress_steps=no_progress_steps, offroad_ends=offroad_ends,
                             barrier_track_pos=barrier_track_pos)
         car = default_car() if car is None else car
+        if gear_down_margin_kmh is not None:
+            if not 0.0 <= gear_down_margin_kmh <= 20.0:
+                raise ValueError("gear_down_margin_kmh: the gearbox's hysteresis in km/h, from "
+                                 f"0 (none, gym_torcs' rule) to 20, got {gear_down_margin_kmh!r}")
+            car = car.replace(gear_down_margin_kmh=jnp.float32(gear_down_margin_kmh))
         f = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
         params = EnvParams(
             track=trk, car=car, rangefinder_angles=f(np.radians(angles)), dt=f(dt),

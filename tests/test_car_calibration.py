@@ -95,6 +95,51 @@ def test_both_backends_pick_the_same_gear_for_the_same_speed():
     assert pool.min() == 1 and pool.max() == 6 and np.all(np.diff(pool[:2601]) >= 0)
 
 
+def test_gearbox_hysteresis_rule_is_one_rule_for_floats_numpy_and_jax():
+    kmh = np.concatenate([np.linspace(0.0, 200.0, 801), np.array(gearbox.GEAR_UP_KMH) - 3.0,
+                          np.nextafter(np.array(gearbox.GEAR_UP_KMH) - 3.0, -1e9)])
+    f32 = np.float32(kmh)
+    jax_gears = jax.jit(jax.vmap(lambda v, c, car: car_lib._gear(c, v / 3.6, car),
+                                 in_axes=(0, None, None)))
+    for margin in (0.0, 3.0):
+        for cur in range(1, gearbox.N_GEARS + 1):
+            floats = np.array([gearbox.gear_for_float(float(v), cur, margin) for v in f32])
+            np.testing.assert_array_equal(
+                gearbox.gear_for(f32, current=np.full(f32.shape, cur), down_margin_kmh=margin),
+                floats)
+            car = car_lib.default_car(gear_down_margin_kmh=margin)
+            jax_car = jax_gears(jnp.asarray(f32), jnp.int32(cur), car)
+            np.testing.assert_array_equal(np.asarray(jax_car), floats)
+            if margin == 0.0:  # no hysteresis: the current gear does not matter
+                np.testing.assert_array_equal(floats, gearbox.gear_for(f32))
+    g = gearbox.gear_for_float
+    assert (g(50.1, 1, 3.0), g(48.0, 2, 3.0), g(46.9, 2, 3.0), g(46.9, 3, 3.0)) == (2, 2, 1, 1)
+    assert g(120.0, 1, 3.0) == 4  # up: to the speed's gear at once
+
+
+@jax.jit
+def _hold_pedals(car: car_lib.CarParams) -> jax.Array:
+    """Speed (km/h) after 14 s from rest at accel 1.0 and a 2.1 % brake."""
+    st = car_lib.car_at_rest(0.0, 0.0, 0.0, car)
+    a, dt = jnp.array([0.0, 1.0, 0.021], jnp.float32), jnp.float32(0.02)
+
+    def body(st, _):
+        return car_lib.car_step(st, a, car, dt), None
+
+    st, _ = jax.lax.scan(body, st, None, length=700)
+    return st.u * 3.6
+
+
+def test_gearbox_hysteresis_frees_the_car_held_at_a_shift_threshold():
+    """Full throttle and a 2.1 % brake: without hysteresis the 0.15 s without drive of the
+    2-3 shift costs more than the car gains over 80 km/h and it hunts there (real TORCS
+    passed it in one run, sim_vs_torcs); 3 km/h of hysteresis lets it through."""
+    held, free = (float(_hold_pedals(car_lib.default_car(gear_down_margin_kmh=m)))
+                  for m in (0.0, 3.0))
+    assert 78.0 < held < 82.0
+    assert free > 105.0
+
+
 def test_braking_from_100_kmh_stops_within_the_calibrated_distance():
     car = car_lib.default_car()
     u0 = TORCS_BRAKE_KMH / 3.6

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from tests.test_torcs_protocol import SAMPLE, fuzz_corpus, mutate
-from torcs_bridge import native, protocol
+from torcs_bridge import native, protocol, scripted
 from torcs_bridge.batch_env import TorcsBatchEnv, TorcsState
 from torcs_bridge.client import ScrClient
 from torcs_bridge.pool import PACKED_WIDTH, EpisodeRules, TorcsPool, unpack
@@ -162,6 +162,32 @@ def test_fake_server_native_step_cases_equal_the_python_step(fake):
         twin_server.close()
 
 
+def test_native_step_sends_the_hysteresis_gear_as_the_python_step(fake):
+    """With a gearbox margin of 3 km/h both steps shift up above 50 and down below 47 only."""
+    benv, server, pool = fake
+    pool.gear_margin = 3.0
+    pool.use_native()
+    pool._configure_native()
+    twin = TorcsPool(1, prelaunch=False, gear_down_margin_kmh=3.0)
+    step = _stepper(benv)
+    st = TorcsState(jnp.zeros(1, jnp.int32), jnp.zeros(1, jnp.int32), jnp.zeros(1))
+    a = jnp.array([[0.0, 1.0, 0.0]], jnp.float32)
+    sent, python = [], []
+    for k, v in enumerate((51.0, 49.0, 48.0, 46.0, 10.0)):
+        server.sendto(_message(v, 2.0 + k), pool.slots[0].cli.sock.getsockname())
+        _, st, *_ = jax.device_get(step(st, a))
+        sent.append(server.recvfrom(65536)[0])
+        ts = twin.slots[0]
+        ts.gear = scripted.gear_for(ts.core[21] if ts.core else 10.0, ts.gear, 3.0)
+        python.append(protocol.encode_action(0.0, 1.0, 0.0, ts.gear))
+        ts.core = protocol.decode_core(_message(v, 2.0 + k))
+    gears = [int(m.split(b"(gear ")[1].split(b")")[0]) for m in sent]
+    # the gear of step k is chosen from the speed before it (10, 51, 49, 48, 46 km/h)
+    assert gears == [1, 2, 2, 2, 1]
+    assert sent == python
+    assert pool.native.get_slot(0)[3] == 1
+
+
 def test_fake_server_control_message_and_params_mismatch(fake):
     benv, server, pool = fake
     st = TorcsState(jnp.zeros(1, jnp.int32), jnp.zeros(1, jnp.int32), jnp.zeros(1))
@@ -192,8 +218,8 @@ def test_native_slot_state_round_trip():
     b = native.Bridge(2)
     try:
         core = [float(i) * 0.5 for i in range(protocol.CORE_LEN)]
-        b.set_slot(1, 7, core, 12, 3)
-        assert b.get_slot(1) == (core, 12, 3)
+        b.set_slot(1, 7, core, 12, 3, 4)
+        assert b.get_slot(1) == (core, 12, 3, 4)
         hist = [protocol.encode_action(0.1 * k, 0.5, 0.0, 1) for k in range(5)]
         b.set_history(1, hist)
         assert b.history(1) == hist and b.history(0) == []

@@ -220,11 +220,13 @@ def make_batch_env(
     purpose: str = "train",
     mode: str = "lockstep",
     prelaunch: bool = True,
+    gear_down_margin_kmh: float = 0.0,
     **rules: Any,
 ) -> tuple[TorcsBatchEnv, TorcsParams]:
     """The batched TORCS env and its params: (benv, params).
 
-    One env (one pool of TORCS processes) is kept per (n, purpose, mode, prelaunch), so
+    One env (one pool of TORCS processes) is kept per (n, purpose, mode, prelaunch, gearbox
+    hysteresis), so
     repeated calls, e.g. once per WOA iteration, reuse the processes; give training and
     validation different ``purpose`` values so that they never share a pool.
 
@@ -235,17 +237,22 @@ def make_batch_env(
         purpose: pool key, e.g. "train" or "validate".
         mode: robot timing, "lockstep" (reproducible) or "scr" (SCR-compatible).
         prelaunch: keep a spare TORCS process per car started ahead.
+        gear_down_margin_kmh: the gearbox's hysteresis (``sim_track.gearbox``; 0: none).
         **rules: ``rules`` (a rule-set name of ``sim_track.rules.RULE_SETS``, default
             "paper", or an EpisodeRules) and field overrides (min_progress_kmh,
             no_progress_steps, offroad_ends); see ``TorcsBatchEnv.default_params``.
     """
     check_installed()
-    key = (int(n), purpose, mode, bool(prelaunch))
+    if not 0.0 <= gear_down_margin_kmh <= 20.0:
+        raise ValueError("gear_down_margin_kmh: the gearbox's hysteresis in km/h, from 0 "
+                         f"(none, gym_torcs' rule) to 20, got {gear_down_margin_kmh!r}")
+    key = (int(n), purpose, mode, bool(prelaunch), float(gear_down_margin_kmh))
     env = _ENVS.get(key)
     if env is None or env.pool._closed:
         # lockstep deadline 300 s: a paused training (validation in between) keeps its cars
         race = RaceConfig(track=track, mode=mode, step_ms=300_000 if mode == "lockstep" else None)
-        env = TorcsBatchEnv(n, TorcsPool(n, race=race, prelaunch=prelaunch))
+        env = TorcsBatchEnv(n, TorcsPool(n, race=race, prelaunch=prelaunch,
+                                         gear_down_margin_kmh=gear_down_margin_kmh))
         _ENVS[key] = env
     return env, env.default_params(track=track, max_steps=max_steps, **rules)
 
@@ -255,7 +262,7 @@ def pool_stats() -> dict[str, dict[str, int]]:
     "<purpose>, n=<cars>, <mode>": episodes, launches, faults, retries, cut and invalid
     episodes."""
     return {f"{purpose}, n={n}, {mode}": env.pool.stats.as_dict()
-            for (n, purpose, mode, _), env in _ENVS.items()}
+            for (n, purpose, mode, *_), env in _ENVS.items()}
 
 
 def check_installed() -> None:

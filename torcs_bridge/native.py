@@ -37,9 +37,10 @@ def _declare(lib: ctypes.CDLL) -> None:
     sig = {
         "woa_bridge_new": (i64, [i32]),
         "woa_bridge_free": (None, [i64]),
-        "woa_bridge_configure": (i32, [i64, p_d, p_d, p_d, p_d, dbl, i64]),
-        "woa_bridge_set_slot": (i32, [i64, i32, i32, p_d, i32, i32]),
-        "woa_bridge_get_slot": (i32, [i64, i32, p_d, ctypes.POINTER(i32), ctypes.POINTER(i32)]),
+        "woa_bridge_configure": (i32, [i64, p_d, p_d, p_d, p_d, dbl, dbl, i64]),
+        "woa_bridge_set_slot": (i32, [i64, i32, i32, p_d, i32, i32, i32]),
+        "woa_bridge_get_slot": (i32, [i64, i32, p_d, ctypes.POINTER(i32), ctypes.POINTER(i32),
+                                      ctypes.POINTER(i32)]),
         "woa_bridge_history": (i64, [i64, i32, ctypes.c_void_p, i64]),
         "woa_bridge_set_history": (i32, [i64, i32, p_c, i64]),
         "woa_bridge_raw": (i64, [i64, i32, ctypes.c_void_p, i64]),
@@ -103,27 +104,32 @@ class Bridge:
         self.handle = int(self.lib.woa_bridge_new(n))
 
     def configure(self, rules: tuple[float, float, float, float, bool], low: object,
-                  high: object, gear_up: tuple[float, ...], wait_s: float, config: int) -> None:
+                  high: object, gear_up: tuple[float, ...], gear_margin: float, wait_s: float,
+                  config: int) -> None:
         """Episode rules (max_steps, min_progress_kmh, no_progress_steps, max_timeouts,
         offroad_ends: the fields of sim_track.rules.EpisodeRules the step applies), action
-        bounds, gear thresholds, how long a step waits before leaving a car to Python, and
-        the id of the (track, rules) of the reset (``config_id``); a step with another id
-        leaves the whole step to Python, which raises the mismatch."""
+        bounds, gear thresholds and the gearbox's hysteresis (``sim_track.gearbox``), how
+        long a step waits before leaving a car to Python, and the id of the (track, rules)
+        of the reset (``config_id``); a step with another id leaves the whole step to
+        Python, which raises the mismatch."""
         self.lib.woa_bridge_configure(self.handle, _doubles(rules), _doubles(low),
-                                      _doubles(high), _doubles(gear_up), float(wait_s),
-                                      int(config))
+                                      _doubles(high), _doubles(gear_up), float(gear_margin),
+                                      float(wait_s), int(config))
 
     def set_slot(self, i: int, fd: int, core: list[float] | None, t: int = 0,
-                 no_progress: int = 0) -> None:
-        """Car i's socket (-1: no live episode), last core values and counters."""
+                 no_progress: int = 0, gear: int = 1) -> None:
+        """Car i's socket (-1: no live episode), last core values, counters and the gear
+        last requested."""
         c = _doubles(core) if core is not None else None
-        self.lib.woa_bridge_set_slot(self.handle, i, fd, c, t, no_progress)
+        self.lib.woa_bridge_set_slot(self.handle, i, fd, c, t, no_progress, gear)
 
-    def get_slot(self, i: int) -> tuple[list[float], int, int]:
-        """Car i's (core values, t, no_progress) as the native steps left them."""
-        core, t, npr = (ctypes.c_double * CORE_LEN)(), ctypes.c_int(), ctypes.c_int()
-        self.lib.woa_bridge_get_slot(self.handle, i, core, ctypes.byref(t), ctypes.byref(npr))
-        return list(core), t.value, npr.value
+    def get_slot(self, i: int) -> tuple[list[float], int, int, int]:
+        """Car i's (core values, t, no_progress, gear) as the native steps left them."""
+        core = (ctypes.c_double * CORE_LEN)()
+        t, npr, gear = ctypes.c_int(), ctypes.c_int(), ctypes.c_int()
+        self.lib.woa_bridge_get_slot(self.handle, i, core, ctypes.byref(t), ctypes.byref(npr),
+                                     ctypes.byref(gear))
+        return list(core), t.value, npr.value, gear.value
 
     def _bytes(self, fn: object, i: int) -> bytes:
         size = fn(self.handle, i, None, 0)  # type: ignore[operator]

@@ -86,6 +86,7 @@ class Slot:
     history: list[bytes] = field(default_factory=list)
     t: int = 0
     no_progress: int = 0
+    gear: int = 1  # the gear last requested (the gearbox's hysteresis needs it)
     retries: int = 0
 
 
@@ -101,6 +102,8 @@ class TorcsPool:
         step_timeout_s: client wait for each step's message (a hung TORCS is a fault).
         max_retries: relaunch-and-replay attempts per episode.
         max_timeouts: SCR-compatible mode: client timeouts after which an episode is invalid.
+        gear_down_margin_kmh: the gearbox's hysteresis (``sim_track.gearbox``; 0: none, the
+            gym_torcs rule).
     """
 
     def __init__(
@@ -113,6 +116,7 @@ class TorcsPool:
         ident_timeout_s: float = 30.0,
         max_retries: int = 2,
         max_timeouts: int = 0,
+        gear_down_margin_kmh: float = 0.0,
     ) -> None:
         if n < 1:
             raise ValueError(f"n: need at least one car, got {n}")
@@ -126,6 +130,7 @@ class TorcsPool:
         self.ident_timeout_s = ident_timeout_s
         self.max_retries = max_retries
         self.max_timeouts = max_timeouts
+        self.gear_margin = float(gear_down_margin_kmh)
         self.slots = [Slot() for _ in range(n)]
         self.reaper = Reaper()
         self.stats = PoolStats()
@@ -161,7 +166,7 @@ class TorcsPool:
                           timeout_s=self.step_timeout_s)
         s.cli.identify(self.scr_angles, timeout_s=self.ident_timeout_s)
         s.core = s.cli.recv_core()
-        s.history, s.t, s.no_progress, s.retries = [], 0, 0, 0
+        s.history, s.t, s.no_progress, s.gear, s.retries = [], 0, 0, 1, 0
         self.stats.episodes += 1
         if self.prelaunch:
             s.spare = self._launch()
@@ -223,7 +228,7 @@ class TorcsPool:
         """
         s = self.slots[i]
         history, expected = list(s.history), list(s.core)
-        t, no_progress = s.t, s.no_progress
+        t, no_progress, gear = s.t, s.no_progress, s.gear
         while s.retries < self.max_retries:
             s.retries += 1
             self.stats.retries += 1
@@ -242,14 +247,14 @@ class TorcsPool:
                     self.stats.replayed_steps += 1
                 else:
                     s.history, s.core, s.t, s.no_progress = history, core, t, no_progress
-                    s.retries = retries
+                    s.gear, s.retries = gear, retries
                     self._push(i, history=True)
                     return core
                 s.retries = self.max_retries  # diverged: retrying would diverge again
             except (TorcsDied, TorcsTimeout, TorcsError, protocol.ProtocolError, EpisodeOver):
                 self.stats.faults_detected += 1
             s.retries = max(s.retries, retries)  # _start_episode zeroes it
-        s.core, s.t, s.no_progress = expected, t, no_progress
+        s.core, s.t, s.no_progress, s.gear = expected, t, no_progress, gear
         return None
 
     # ---- the env API -----------------------------------------------------------------------
@@ -290,12 +295,13 @@ class TorcsPool:
         slots = self.slots
         (lo_s, lo_a, lo_b), (hi_s, hi_a, hi_b) = _ACTION_LOW, _ACTION_HIGH
         acts = np.asarray(actions).reshape(self.n, 3).tolist()
+        margin = self.gear_margin
         for s, (steer, accel, brake) in zip(slots, acts, strict=True):
+            s.gear = scripted.gear_for(s.core[21], s.gear, margin)
             # sim_track.obs.clip_action's bounds, on floats
             act = protocol.encode_action(min(max(steer, lo_s), hi_s),
                                          min(max(accel, lo_a), hi_a),
-                                         min(max(brake, lo_b), hi_b),
-                                         scripted.gear_for(s.core[21]))
+                                         min(max(brake, lo_b), hi_b), s.gear)
             s.history.append(act)
             s.cli.send(act)
         out, done = np.empty((self.n, PACKED_WIDTH), np.float32), []
@@ -358,7 +364,7 @@ class TorcsPool:
             self.native.configure(
                 (r.max_steps, r.min_progress_kmh, r.no_progress_steps, self.max_timeouts,
                  r.offroad_ends),
-                _ACTION_LOW, _ACTION_HIGH, protocol.GEAR_UP_KMH, client.POLL_S,
+                _ACTION_LOW, _ACTION_HIGH, protocol.GEAR_UP_KMH, self.gear_margin, client.POLL_S,
                 self.native_config(self.track, r))
 
     @staticmethod
@@ -373,7 +379,7 @@ class TorcsPool:
         if self.native is not None:
             s = self.slots[i]
             fd = s.cli.fileno() if self._live(i) else -1
-            self.native.set_slot(i, fd, s.core if s.core else None, s.t, s.no_progress)
+            self.native.set_slot(i, fd, s.core if s.core else None, s.t, s.no_progress, s.gear)
             if history:
                 self.native.set_history(i, s.history)
 
@@ -382,12 +388,13 @@ class TorcsPool:
 
     def _unready(self, i: int) -> None:
         if self.native is not None:
-            self.native.set_slot(i, -1, None, self.slots[i].t, self.slots[i].no_progress)
+            s = self.slots[i]
+            self.native.set_slot(i, -1, None, s.t, s.no_progress, s.gear)
 
     def _pull(self, i: int, history: bool = False) -> None:
         """Slot i's state as the native steps left it."""
         s = self.slots[i]
-        s.core, s.t, s.no_progress = self.native.get_slot(i)
+        s.core, s.t, s.no_progress, s.gear = self.native.get_slot(i)
         if history:
             s.history = self.native.history(i)
 

@@ -20,6 +20,6 @@ def follow_axis(
     return steer, accel, brake
 
 
-def gear_for(speed_x: float) -> int:
+def gear_for(speed_x: float, current: int = 1, down_margin_kmh: float = 0.0) -> int:
     """The shared gearbox rule for one speed (``sim_track.gearbox.gear_for_float``)."""
-    return gear_for_float(speed_x)
+    return gear_for_float(speed_x, current, down_margin_kmh)

@@ -48,6 +48,7 @@ struct Slot {
   int fd = -1;
   double core[kCoreLen] = {};
   int32_t t = 0, no_progress = 0;
+  int32_t gear = 1;                  // the gear last requested (the gearbox's hysteresis)
   std::vector<std::string> history;  // the episode's action datagrams
   std::string raw;                   // the last datagram, when status is kUndecoded
 };
@@ -58,6 +59,7 @@ struct Bridge {
   bool offroad_ends = true;  // |trackPos| > 1 ends the episode (sim_track.rules)
   double lo[3] = {-1, 0, 0}, hi[3] = {1, 1, 1};
   double gear_up[5] = {50, 80, 110, 140, 170};
+  double gear_margin = 0;  // sim_track.gearbox: down only below a threshold minus this
   double wait_s = 0.05;
   int64_t config = -1;  // the (track, rules) the pool was reset with
 };
@@ -158,10 +160,14 @@ int encode_action(double steer, double accel, double brake, int gear, char* out,
                        accel, brake, gear, steer, 0.0, 0);
 }
 
-int gear_for(const Bridge& b, double speed_x) {
-  int g = 1;
-  for (double up : b.gear_up) g += speed_x > up ? 1 : 0;
-  return g;
+int gear_for(const Bridge& b, double speed_x, int current) {  // sim_track.gearbox.gear_for
+  int up = 1, down = 1;
+  for (double t : b.gear_up) {
+    up += speed_x > t ? 1 : 0;
+    down += speed_x > t - b.gear_margin ? 1 : 0;
+  }
+  int g = current > up ? current : up;
+  return g < down ? g : down;
 }
 
 double clip(double v, double lo, double hi) {  // Python's min(max(v, lo), hi)
@@ -260,7 +266,7 @@ ffi::Error step_impl(int64_t handle, int64_t config, ffi::Buffer<ffi::F32> actio
     int len = encode_action(clip(a[3 * i], b->lo[0], b->hi[0]),
                             clip(a[3 * i + 1], b->lo[1], b->hi[1]),
                             clip(a[3 * i + 2], b->lo[2], b->hi[2]),
-                            gear_for(*b, s.core[kSpeedX]), msg, sizeof msg);
+                            s.gear = gear_for(*b, s.core[kSpeedX], s.gear), msg, sizeof msg);
     s.history.emplace_back(msg, static_cast<size_t>(len));
     (void)send(s.fd, msg, static_cast<size_t>(len), 0);  // refused sends are ignored
   }
@@ -306,7 +312,8 @@ void woa_bridge_free(int64_t h) {
 }
 
 int woa_bridge_configure(int64_t h, const double* rules, const double* lo, const double* hi,
-                         const double* gear_up, double wait_s, int64_t config) {
+                         const double* gear_up, double gear_margin, double wait_s,
+                         int64_t config) {
   Bridge* b = find(h);
   if (b == nullptr) return -1;
   b->max_steps = rules[0];
@@ -316,27 +323,31 @@ int woa_bridge_configure(int64_t h, const double* rules, const double* lo, const
   b->offroad_ends = rules[4] != 0.0;
   for (int j = 0; j < 3; ++j) b->lo[j] = lo[j], b->hi[j] = hi[j];
   for (int j = 0; j < 5; ++j) b->gear_up[j] = gear_up[j];
+  b->gear_margin = gear_margin;
   b->wait_s = wait_s;
   b->config = config;
   return 0;
 }
 
-int woa_bridge_set_slot(int64_t h, int i, int fd, const double* core, int t, int no_progress) {
+int woa_bridge_set_slot(int64_t h, int i, int fd, const double* core, int t, int no_progress,
+                        int gear) {
   Slot* s = find_slot(h, i);
   if (s == nullptr) return -1;
   s->fd = fd;
   if (core != nullptr) std::memcpy(s->core, core, sizeof s->core);
   s->t = t;
   s->no_progress = no_progress;
+  s->gear = gear;
   return 0;
 }
 
-int woa_bridge_get_slot(int64_t h, int i, double* core, int* t, int* no_progress) {
+int woa_bridge_get_slot(int64_t h, int i, double* core, int* t, int* no_progress, int* gear) {
   Slot* s = find_slot(h, i);
   if (s == nullptr) return -1;
   std::memcpy(core, s->core, sizeof s->core);
   *t = s->t;
   *no_progress = s->no_progress;
+  *gear = s->gear;
   return s->fd;
 }
 
