@@ -567,6 +567,41 @@ def part_throttle(quick: bool) -> list[dict[str, Any]]:
     return out
 
 
+HYSTERESIS_KMH = 3.0
+
+
+def _hysteresis_gear(margin: float):
+    """A TORCS policy's gear from the shared rule with hysteresis (it keeps the last gear)."""
+    last = {"gear": 1}
+
+    def gear(s) -> int:
+        last["gear"] = gearbox.gear_for_float(s["speedX"][0], last["gear"], margin)
+        return last["gear"]
+    return gear
+
+
+def gearbox_hysteresis(quick: bool, margin: float = HYSTERESIS_KMH) -> list[dict[str, Any]]:
+    """The launch and full throttle with a 2.1 % brake from the grid with the gearbox's
+    hysteresis (``gear_down_margin_kmh``) in both backends. Without it both cars hunt at
+    shift thresholds (a knife edge: which side of it a car ends on decides the trace);
+    with it the traces measure the cars."""
+    out = []
+    n = 700
+    car = car_lib.default_car(gear_down_margin_kmh=margin)
+    for accel, brake in ((1.0, 0.0), (1.0, 0.021)):
+        gear = _hysteresis_gear(margin)
+        rec = torcs_run(STRAIGHT, lambda s, k, a=accel, b=brake, g=gear: (_axis(s), a, b, g(s)),
+                        n)
+        tt, tv = np.array([r["t"] for r in rec]), np.array([r["v"] for r in rec])
+        j = jax_straight(0.0, accel, brake, n, car=car)
+        ts = np.arange(0.5, 14.01, 0.5) if brake else np.arange(0.5, 10.01, 0.5)
+        what = "launch speed trace (0.5 s samples, 10 s)" if not brake else \
+            f"accel {accel}, brake {brake} from the grid: speed trace (0.5 s, 14 s)"
+        out.append(trace_metric(f"{what}, both gearboxes with {margin:g} km/h of hysteresis",
+                                ts, tv, tt, j["v"], j["t"]))
+    return out
+
+
 PEDALS = ((1.0, 0.0), (0.7, 0.0), (0.7, 0.021), (1.0, 0.021), (0.4, 0.0))
 
 
@@ -637,6 +672,7 @@ def main() -> None:
     metrics, traces = straight_line(args.quick)
     metrics += rpm_in_gears(args.quick)
     metrics += part_throttle(args.quick)
+    metrics += gearbox_hysteresis(args.quick)
     metrics += rolling_fit(grids["rolling_grid"])
     laps, lap_traces = scripted_laps(args.quick)
     metrics += laps

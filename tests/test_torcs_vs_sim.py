@@ -110,3 +110,13 @@ def test_transfer_ratio_metric():
     farther = transfer_ratio_metric("x", torcs_m=5101.0, jax_m=4355.0)
     assert farther["ok"] and farther["rel_error"] == 0.0
     assert not transfer_ratio_metric("x", torcs_m=10.0, jax_m=0.0)["ok"]
+
+
+def test_hysteresis_gear_policy_keeps_its_last_gear():
+    from benchmarks.sim_vs_torcs import _hysteresis_gear
+
+    gear = _hysteresis_gear(3.0)
+    speeds = (10.0, 51.0, 48.0, 47.5, 46.9, 81.0, 78.0, 120.0, 30.0)
+    assert [gear({"speedX": [v]}) for v in speeds] == [1, 2, 2, 2, 1, 3, 3, 4, 1]
+    plain = _hysteresis_gear(0.0)
+    assert [plain({"speedX": [v]}) for v in speeds] == [1, 2, 1, 1, 1, 3, 2, 4, 1]
