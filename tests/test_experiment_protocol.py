@@ -214,6 +214,11 @@ def test_engine_passes_random_start_per_purpose():
     ref._env(ref.val_env_factory, cfg.train_track, cfg.val_max_steps, 2, "drive")
     assert [c[4] for c in calls] == [{"rules": "reference"}, {}]  # the drive: paper rules
     calls.clear()
+    gear = experiment.Engine(cfg.replace(gear_down_margin_kmh=3.0), env_factory=factory)
+    for purpose in ("train", "validate", "drive"):
+        gear._env(gear.env_factory, cfg.train_track, cfg.max_steps, 2, purpose)
+    assert [c[4].get("gear_down_margin_kmh") for c in calls] == [3.0, 3.0, 3.0]
+    calls.clear()
     fly = experiment.Engine(cfg.replace(start_speed_kmh=150.0, val_random_start=False),
                             env_factory=factory)
     fly._env(fly.env_factory, cfg.train_track, cfg.max_steps, 2, "train")

@@ -61,6 +61,7 @@ class ExperimentConfig:
     start_speed_kmh: float = 0.0  # > 0: flying training starts at 0..this km/h (jaxsim)
     episode_rules: str = "paper"  # sim_track.rules: when an episode ends (both backends)
     no_progress_steps: int = -1  # -1 = the rule set's own
+    gear_down_margin_kmh: float = 0.0  # the shared gearbox's hysteresis (both backends)
     val_episodes: int = 10
     val_max_steps: int = 10_000
     val_random_start: bool = False  # validation episodes start anywhere (jaxsim)
@@ -132,6 +133,11 @@ HELP = {
     "for 100 steps) | reference (the DDPG-on-TORCS reference code: off the road does not end "
     "it, the car drives on the verge and the reward's -Vx|trackPos| punishes it; backwards "
     "ends it; no-progress rule off). The JAX car ends an episode past its barrier stand-in",
+    "gear_down_margin_kmh": "the automatic gearbox's hysteresis in km/h, on both backends "
+    "and in validation (sim_track.gearbox): shift down only this far below a threshold (0, "
+    "the default: gym_torcs' rule, which hunts between two gears at a threshold under a "
+    "held small brake; 3 makes the JAX car's launch and pedal traces match TORCS's, see "
+    "benchmarks.sim_vs_torcs)",
     "no_progress_steps": "override the rule set's no-progress rule: end an episode after "
     "this many consecutive steps below 5 km/h of progress (0 = never; -1 = the set's own)",
     "random_start": "start each training episode at one of 64 points along the track "
@@ -410,6 +416,9 @@ def validate(cfg: ExperimentConfig) -> None:
     _choice("warmup_actions", cfg.warmup_actions, WARMUP_ACTIONS)
     _choice("episode_rules", cfg.episode_rules, EPISODE_RULES)
     _positive(cfg, ("no_progress_steps",), -1)
+    if not 0.0 <= cfg.gear_down_margin_kmh <= 20.0:
+        raise ConfigError("option 'gear_down_margin_kmh': km/h from 0 (no hysteresis) to 20, "
+                          f"got {cfg.gear_down_margin_kmh}")
     final_init_value(cfg.final_init)
     for name in ("stochastic_brake", "brake_burst_rate"):  # annealed-noise probabilities
         p = getattr(cfg, name)

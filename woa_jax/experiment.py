@@ -223,6 +223,8 @@ class Engine:
             from sim_track.env import flying_starts
 
             extra = flying_starts(self.cfg.start_speed_kmh)
+        if self.cfg.gear_down_margin_kmh:  # the car's gearbox: the same for every purpose
+            extra["gear_down_margin_kmh"] = self.cfg.gear_down_margin_kmh
         # the drive keeps the paper's rules: a lap counts only if the car never left the road
         if purpose != "drive" and (self.cfg.episode_rules != "paper"
                                    or self.cfg.no_progress_steps >= 0):
