@@ -306,6 +306,10 @@ def scripted_laps(quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
 AGENT = Path(__file__).parent / "results" / "agents" / (
     "learning_car2_sfpb_ref_rules_buf300k_300k.agent.msgpack")
 AGENT_WHALE = 2
+# the same recipe and budget trained with the gearbox's 3 km/h hysteresis (--gear-down-margin
+# 3); whale 1, the first of its whales to lap Aalborg on the JAX car, driven with it
+HYST_AGENT = AGENT.with_name("learning_gear3_sfpb_ref_rules_buf300k_300k.agent.msgpack")
+HYST_AGENT_WHALE = 1
 
 
 def agent_closed_loop(quick: bool, agent_path: Path = AGENT, whale: int = AGENT_WHALE
@@ -365,17 +369,19 @@ def transfer_ratio_metric(name: str, torcs_m: float, jax_m: float) -> dict[str, 
             "rel_error": float(rel), "tolerance": 0.2, "ok": bool(rel <= 0.2)}
 
 
-def agent_transfer(quick: bool, agent_path: Path = AGENT, whale: int = AGENT_WHALE
-                   ) -> list[dict[str, Any]]:
+def agent_transfer(quick: bool, agent_path: Path = AGENT, whale: int = AGENT_WHALE,
+                   margin: float = 0.0) -> list[dict[str, Any]]:
     """The trained agent's greedy episode from the start line of each track in both backends
     (the paper's rules; up to 10,000 steps, --quick 2,000), as benchmarks.agent_transfer
-    drives it: TORCS's distance against the JAX car's."""
+    drives it, with ``margin`` km/h of gearbox hysteresis in both: TORCS's distance against
+    the JAX car's."""
     from benchmarks.agent_transfer import drive
 
     n = 2_000 if quick else 10_000
-    row = drive(agent_path, n)[whale]
+    row = drive(agent_path, n, {"gear_down_margin_kmh": margin} if margin else {})[whale]
+    tag = f", both gearboxes with {margin:g} km/h of hysteresis" if margin else ""
     return [transfer_ratio_metric(
-        f"trained agent, {name}, greedy from the line ({n:,} steps at most): distance",
+        f"trained agent, {name}, greedy from the line ({n:,} steps at most){tag}: distance",
         row[f"torcs_{key}_distance_m"], row[f"jaxsim_{key}_distance_m"])
         for name, key in (("aalborg", "aalborg"), ("alpine-1", "alpine"))]
 
@@ -683,6 +689,7 @@ def main() -> None:
     agent, agent_traces = agent_closed_loop(args.quick)
     metrics += agent
     metrics += agent_transfer(args.quick)
+    metrics += agent_transfer(args.quick, HYST_AGENT, HYST_AGENT_WHALE, HYSTERESIS_KMH)
     traces.update(agent_traces)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     pngs = plots(traces, RESULTS.parent)
