@@ -13,6 +13,7 @@ import pytest
 
 from sim_track import obs as sobs
 from torcs_bridge import paths, pool, protocol
+from torcs_bridge.install import source_hash
 
 SAMPLE = (
     b"(angle -0.002885)(track 7.0467 15.2214 23.7130 40.0627 68.7985 107.4617 153.5226 "
@@ -68,9 +69,11 @@ def test_action_roundtrip_and_errors():
     a = protocol.decode_action(protocol.encode_action(0.25, 0.5, 0.125, 3, 0.0, meta=1))
     assert (a.steer, a.accel, a.brake, a.gear, a.meta) == (0.25, 0.5, 0.125, 3, 1)
     assert protocol.decode_action(b"(steer 5)").steer == 1.0  # clipped like the robot
-    for bad, word in [(b"(gear 1.5)", "gear"), (b"(meta 2)", "meta"), (b"(foo 1)", "unknown"),
-                      (b"(steer 1)(steer 2)", "twice"), (b"", "no fields"),
-                      (b"(steer 1e999)", "finite")]:
+    for bad, word in [(b"(gear 1.5)", "gear"), (b"(meta 2)", "meta"),
+                      (b"(foo 1)", "no action fields"), (b"(steer 1)(steer 2)", "twice"),
+                      (b"", "no action fields"), (b"(steer 1e999)", "finite"),
+                      (b"(steer nan)", "not a number"), (b"(steer 1 2)", "1 values"),
+                      (b"(focus 1 2 3)", "1 or 5 values")]:
         with pytest.raises(protocol.ProtocolError, match=word):
             protocol.decode_action(bad)
 
@@ -93,15 +96,24 @@ def test_auto_gear():
 
 # ---- fuzzing ------------------------------------------------------------------------------
 
+# snakeoil3's message formats (gym_torcs's client): its init, its default action (every
+# non-list value as %.3f, focus as five integers) and its action with meta = 1
+SNAKEOIL_INIT = b"SCR(init -45 -19 -12 -7 -4 -2.5 -1.7 -1 -.5 0 .5 1 1.7 2.5 4 7 12 19 45)"
+SNAKEOIL_ACTION = (b"(accel 0.200)(brake 0.000)(clutch 0.000)(gear 1.000)(steer 0.000)"
+                   b"(focus -90 -45 0 45 90)(meta 0.000)")
+SNAKEOIL_META = SNAKEOIL_ACTION.replace(b"(meta 0.000)", b"(meta 1.000)")
 VALID_ACTIONS = [
     protocol.encode_action(0.1, 0.9, 0.0, 2),
     b"(accel 1)(brake 0)(gear -1)(steer -0.5)(clutch 0.25)(focus 30)(meta 0)",
     b" (steer .5) (accel 1.)  (gear 6)\x00",
     b"(meta 1)",
+    SNAKEOIL_ACTION,
+    b"(steer\t-0.25)\t(view 1 2 x)(accel 0.5)\r\n",
 ]
 VALID_INITS = [protocol.encode_init(sobs.DEFAULT_RANGEFINDER_ANGLES_DEG),
-               b"SCR(init " + b" ".join(b"%d" % (-90 + 10 * i) for i in range(19)) + b")"]
-ALPHABET = b"()-+.eE0123456789 acbeghilmnorstkufz_\x00\xff"
+               b"SCR(init " + b" ".join(b"%d" % (-90 + 10 * i) for i in range(19)) + b")",
+               SNAKEOIL_INIT, b"my-bot(init" + b"\t0" * 19 + b")\n\x00"]
+ALPHABET = b"()-+.eE0123456789 \t\r\nacbeghilmnorstkufz_\x00\xff"
 
 
 def mutate(rng: random.Random, data: bytes) -> bytes:
@@ -162,8 +174,9 @@ def python_verdict(d: bytes) -> str:
 @pytest.fixture(scope="module")
 def proto_check(tmp_path_factory):
     stamp = paths.read_stamp()
-    if stamp and (paths.Path(stamp["build"]) / "proto_check").exists():
-        return paths.Path(stamp["build"]) / "proto_check"
+    built = paths.Path(stamp["build"]) / "proto_check" if stamp else None
+    if built is not None and built.exists() and stamp.get("source_hash") == source_hash():
+        return built  # the installed build is of these sources
     if shutil.which("g++") is None:
         pytest.skip("g++ not installed: cannot build the robot's parser driver")
     out = tmp_path_factory.mktemp("proto") / "proto_check"
@@ -214,3 +227,78 @@ def test_fuzz_client_decoders_never_crash():
     assert accepted > 100  # some mutations keep the message valid (digit flips)
     # and the next valid message still decodes
     assert protocol.decode_core(SAMPLE)[0] == -0.002885
+
+
+# ---- the grammar, case by case (both parsers) ----------------------------------------------
+
+GRAMMAR_CASES = [
+    # (datagram, expected verdict: "X" or the fields that must have these values)
+    (SNAKEOIL_ACTION, {"accel": 0.2, "gear": 1, "focus": -90.0, "meta": 0}),
+    (SNAKEOIL_META, {"meta": 1}),
+    (b"(accel 0.200)(brake 0.000)(clutch 0.000)(gear 2.000)(steer -0.125)(focus 0.000)"
+     b"(meta 0.000)", {"gear": 2, "steer": -0.125, "focus": 0.0}),
+    (b"(steer 0.5)\n", {"steer": 0.5}),
+    (b"(steer 0.5)\r\n", {"steer": 0.5}),
+    (b"(steer 0.5) \n\x00\x00", {"steer": 0.5}),
+    (b"\t(steer\t0.5)\t(accel\t1 )", {"steer": 0.5, "accel": 1.0}),
+    (b"(view 1 2 x)(steer -0.5)(extra)", {"steer": -0.5, "gear": 1}),
+    (b"(focus 10)", {"focus": 10.0}),
+    (b"(steer nan)(accel 1)", "X"),
+    (b"(steer inf)", "X"),
+    (b"(steer 1e999)(accel 1)", "X"),
+    (b"(accel 1)(steer -nan)", "X"),
+    (b"(focus 1 2)", "X"),
+    (b"(focus 1 2 3 4 5 6)", "X"),
+    (b"(steer 0.5)(steer 0.1)", "X"),
+    (b"(view 1)", "X"),
+    (b"(steer 0.5", "X"),
+    (b"(steer 0.5)junk", "X"),
+    (b"(gear 2.5)", "X"),
+    (b"(meta 0.5)", "X"),
+    (b"(x (y) 1)(steer 1)", "X"),
+    (b"(steer 0.5)\x00(accel 1)", "X"),
+    (b"(steer 0.5)(1x 2)", "X"),
+    (b"(steer 0." + b"1" * 40 + b")", "X"),
+]
+INIT_CASES = [
+    (SNAKEOIL_INIT, True),
+    (b"my-bot_2(init" + b"\t-45" * 19 + b" )\r\n", True),
+    (b"SCR(init" + b" 0" * 19 + b")\x00", True),
+    (b"bad id(init" + b" 0" * 19 + b")", False),
+    (b"SCR(init" + b" 0" * 18 + b")", False),
+    (b"SCR(init" + b" 0" * 18 + b" 91)", False),
+    (b"a" * 33 + b"(init" + b" 0" * 19 + b")", False),
+]
+
+
+def _run_proto_check(exe, corpus: list[bytes]) -> list[str]:
+    framed = b"".join(struct.pack("<I", len(d)) + d for d in corpus)
+    res = subprocess.run([str(exe)], input=framed, capture_output=True, check=True, timeout=60)
+    return res.stdout.decode().splitlines()
+
+
+@pytest.mark.parametrize("data, want", GRAMMAR_CASES)
+def test_action_grammar_case(proto_check, data, want):
+    (line,) = _run_proto_check(proto_check, [data])
+    if want == "X":
+        assert line == "X", (data, line)
+        with pytest.raises(protocol.ProtocolError):
+            protocol.decode_action(data)
+        return
+    a = protocol.decode_action(data)
+    for name, value in want.items():
+        assert getattr(a, name) == value, (data, name)
+    c_values = [float(t) for t in line.split()[1:]]
+    assert line[0] == "A" and c_values == [float(t) for t in python_verdict(data).split()[1:]]
+
+
+@pytest.mark.parametrize("data, ok", INIT_CASES)
+def test_init_grammar_case(proto_check, data, ok):
+    (line,) = _run_proto_check(proto_check, [data])
+    assert line[0] == ("I" if ok else "X"), (data, line)
+    assert python_verdict(data)[0] == line[0]
+
+
+def test_snakeoil_init_angles():
+    angles = protocol.decode_init(SNAKEOIL_INIT)
+    assert angles[8] == -0.5 and angles[10] == 0.5 and len(angles) == 19

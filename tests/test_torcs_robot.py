@@ -8,7 +8,8 @@ import time
 
 import pytest
 
-from tests.test_torcs_protocol import VALID_ACTIONS, fuzz_corpus, python_verdict
+from tests.test_torcs_protocol import (SNAKEOIL_ACTION, VALID_ACTIONS, fuzz_corpus,
+                                     python_verdict)
 from tests.torcs_support import robot_installed, torcs_marks  # noqa: F401
 from torcs_bridge import protocol
 from torcs_bridge.client import ScrClient
@@ -135,3 +136,44 @@ def test_bad_track_and_mode_are_clear_errors():
         RaceConfig(track="nowhere")
     with pytest.raises(ValueError, match="mode"):
         RaceConfig(mode="fast")
+
+
+def test_scr_grammar_on_the_robot_counts_only_bad_values():
+    """snakeoil3's action (five-value focus, %.3f numbers), tabs, a trailing newline and
+    unknown groups are used; a non-finite steer is rejected and counted in scrIgnored."""
+    proc, cli = _start(mode="scr", step_ms=2000)
+    try:
+        s = cli.recv_sensors()
+        ignored = s["scrIgnored"][0]
+        cli.send(SNAKEOIL_ACTION.replace(b"(accel 0.200)", b"(accel 1.000)"))
+        s = cli.recv_sensors()
+        for data in (b"(accel\t1)(gear 1)(steer 0)(view 3)\r\n", SNAKEOIL_ACTION + b"\n\x00"):
+            for _ in range(40):
+                cli.send(data)
+                s = cli.recv_sensors()
+        assert s["scrIgnored"][0] == ignored and s["speedX"][0] > 5.0
+        cli.send(b"(accel 1)(steer nan)")
+        cli.send(b"(accel 0)(gear 1)(steer 0)")
+        s = cli.recv_sensors()
+        assert s["scrIgnored"][0] == ignored + 1
+        assert cli.end_episode(wait_s=10)  # scr mode answers ***restart***
+        assert cli.last_raw == protocol.RESTART
+    finally:
+        proc.close()
+
+
+def test_a_client_whose_every_action_is_rejected_is_warned_about():
+    proc, cli = _start(mode="scr", step_ms=1)
+    try:
+        cli.recv_sensors()
+        cli.send(protocol.encode_action(0.0, 0.5, 0.0, 1))  # answered once
+        deadline = time.monotonic() + 20
+        while "warning" not in proc.stderr_tail() and time.monotonic() < deadline:
+            cli.send(b"(accel 1)(steer 1e999)")
+            cli.drain_latest()
+            time.sleep(0.002)
+        tail = proc.stderr_tail()
+        assert "every datagram of the client was rejected for 50 steps" in tail
+        assert "1e999" in tail
+    finally:
+        proc.close()

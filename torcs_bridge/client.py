@@ -158,12 +158,14 @@ class ScrClient:
         return self.recv_sensors()
 
     def end_episode(self, wait_s: float = 0.0) -> bool:
-        """Send meta=1 (ends the race); optionally wait for ***shutdown***. True if seen."""
+        """Send meta=1 (ends the race); optionally wait for ***shutdown*** (lockstep mode) or
+        ***restart*** (scr mode). True if seen."""
         self.send(protocol.encode_action(0.0, 0.0, 1.0, 0, 0.0, meta=1))
         deadline = time.monotonic() + wait_s
         while time.monotonic() < deadline:
             try:
-                if self.recv_raw(deadline - time.monotonic()) == protocol.SHUTDOWN:
+                if self.recv_raw(deadline - time.monotonic()) in (protocol.SHUTDOWN,
+                                                                  protocol.RESTART):
                     return True
             except (TorcsTimeout, TorcsDied):
                 return False

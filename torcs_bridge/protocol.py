@@ -5,10 +5,15 @@ Client to server: ``ID(init a1 ... a19)`` once, then one action per step,
 ``***identified***``, one sensor message per step (``(name v ...)`` groups), and
 ``***shutdown***`` / ``***restart***``.
 
-The action and identification grammars here are exactly the robot's (``robot/scr_proto.cpp``):
-numbers ``[-+]?(digits[.digits*]|.digits)([eE][-+]?digits)?``, finite; each action field at
-most once; gear an integer in -1..6; meta 0 or 1; continuous fields clipped; one optional
-trailing NUL. The fuzz tests check that both sides give the same verdict.
+The action and identification grammars here are exactly the robot's (``robot/scr_proto.cpp``),
+which reads what the SCR server reads: whitespace (space, tab, CR, LF) around groups and
+values, trailing whitespace and NULs, groups other than the seven action fields skipped
+(their body may hold anything but parentheses and NUL), ``focus`` with one or five values
+(the first is used), client ids of ``[A-Za-z0-9_-]``. The values used stay strict: numbers
+``[-+]?(digits[.digits*]|.digits)([eE][-+]?digits)?`` of at most 40 characters, finite;
+each action field at most once; gear an integer in -1..6; meta 0 or 1; continuous fields
+clipped; at least one action field. The fuzz tests check that both sides give the same
+verdict.
 
 Units (SCR): angle rad, positive when the track axis points to the left of the car's
 heading (track tangent minus car yaw, as SCR's server computes it); rangefinder angles in deg
@@ -46,8 +51,14 @@ ACTION_FIELDS = ("accel", "brake", "gear", "steer", "clutch", "focus", "meta")
 
 _NUM = rb"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?"
 _NUM_RE = re.compile(_NUM)
-_GROUP_RE = re.compile(rb"\(([A-Za-z]*) +(" + _NUM + rb") *\) *")
-_INIT_RE = re.compile(rb"([A-Za-z0-9_]{1,32})\(init((?: +" + _NUM + rb"){19}) *\)")
+_WS = b" \t\r\n"
+_WS_RUN = re.compile(rb"[ \t\r\n]*")
+_GROUP_RE = re.compile(rb"\(([A-Za-z][A-Za-z0-9_]*)(\)|[ \t\r\n][^()\x00]*\))")
+_SPLIT_RE = re.compile(rb"[ \t\r\n]+")
+_INIT_RE = re.compile(rb"([A-Za-z0-9_-]{1,32})\(init((?:[ \t\r\n]+" + _NUM
+                      + rb"){19})[ \t\r\n]*\)")
+MAX_NUMBER_CHARS = 40  # as the robot's scanner
+FIELD_VALUES = {"focus": (1, 5)}  # allowed value counts; every other field takes one
 
 
 class ProtocolError(ValueError):
@@ -79,8 +90,8 @@ def encode_init(angles: tuple[float, ...] | np.ndarray, bot_id: str = "SCR") -> 
     bad = [a for a in angles if not (-90.0 <= a <= 90.0)]
     if bad:
         raise ValueError(f"angles: each must lie in [-90, 90] deg, got {bad}")
-    if not re.fullmatch(r"[A-Za-z0-9_]{1,32}", bot_id):
-        raise ValueError(f"bot_id: 1-32 of [A-Za-z0-9_], got {bot_id!r}")
+    if not re.fullmatch(r"[A-Za-z0-9_-]{1,32}", bot_id):
+        raise ValueError(f"bot_id: 1-32 of [A-Za-z0-9_-], got {bot_id!r}")
     return f"{bot_id}(init {' '.join(_fmt(a) for a in angles)})".encode()
 
 
@@ -88,11 +99,13 @@ def decode_init(data: bytes) -> tuple[float, ...]:
     """The 19 angles of an identification datagram; ProtocolError when malformed."""
     if len(data) > MAX_DATAGRAM:
         raise ProtocolError(f"init: {len(data)} bytes, more than {MAX_DATAGRAM}")
-    body = data[:-1] if data.endswith(b"\x00") else data
-    m = _INIT_RE.fullmatch(body)
+    m = _INIT_RE.fullmatch(_strip_tail(data))
     if m is None:
         raise ProtocolError("init: expected ID(init a1 ... a19) with 19 numbers")
-    angles = tuple(float(t) for t in m.group(2).split())
+    tokens = _SPLIT_RE.split(m.group(2).strip(_WS))
+    if any(len(t) > MAX_NUMBER_CHARS for t in tokens):
+        raise ProtocolError(f"init: a number longer than {MAX_NUMBER_CHARS} characters")
+    angles = tuple(float(t) for t in tokens)
     if any(not math.isfinite(a) or not -90.0 <= a <= 90.0 for a in angles):
         raise ProtocolError("init: every angle must be finite and in [-90, 90] deg")
     return angles
@@ -112,29 +125,47 @@ def _clip(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else hi if v > hi else v
 
 
+def _strip_tail(data: bytes) -> bytes:
+    """The datagram without trailing whitespace and NULs."""
+    return data.rstrip(_WS + b"\x00")
+
+
+def _field_values(name: str, body: bytes) -> list[float]:
+    """The numbers of a used group's body (between its name and ')'), checked."""
+    tokens = _SPLIT_RE.split(body[:-1].strip(_WS)) if body[:-1].strip(_WS) else []
+    allowed = FIELD_VALUES.get(name, (1,))
+    if len(tokens) not in allowed:
+        raise ProtocolError(f"action: {name} takes {' or '.join(map(str, allowed))} values, "
+                            f"got {len(tokens)}")
+    for t in tokens:
+        if len(t) > MAX_NUMBER_CHARS or _NUM_RE.fullmatch(t) is None:
+            raise ProtocolError(f"action: {name}: {t[:20]!r} is not a number")
+    values = [float(t) for t in tokens]
+    if not all(math.isfinite(v) for v in values):
+        raise ProtocolError(f"action: {name} is not finite")
+    return values
+
+
 def decode_action(data: bytes) -> Action:
     """Parse an action datagram with the robot's rules; ProtocolError names the problem."""
     if len(data) > MAX_DATAGRAM:
         raise ProtocolError(f"action: {len(data)} bytes, more than {MAX_DATAGRAM}")
-    body = data[:-1] if data.endswith(b"\x00") else data
-    pos = len(body) - len(body.lstrip(b" "))
+    body = _strip_tail(data)
+    pos = _WS_RUN.match(body).end()
     fields: dict[str, float] = {}
     while pos < len(body):
         m = _GROUP_RE.match(body, pos)
         if m is None:
             raise ProtocolError(f"action: malformed group at byte {pos}")
         name = m.group(1).decode()
+        pos = _WS_RUN.match(body, m.end()).end()
         if name not in ACTION_FIELDS:
-            raise ProtocolError(f"action: unknown field {name!r}; allowed {ACTION_FIELDS}")
+            continue  # the SCR server reads only its fields
         if name in fields:
             raise ProtocolError(f"action: field {name!r} given twice")
-        value = float(m.group(2))
-        if not math.isfinite(value):
-            raise ProtocolError(f"action: {name} is not finite")
-        fields[name] = value
-        pos = m.end()
+        fields[name] = _field_values(name, m.group(2))[0]
     if not fields:
-        raise ProtocolError("action: no fields")
+        raise ProtocolError(f"action: no action fields; allowed {ACTION_FIELDS}")
     gear = fields.get("gear", 1.0)
     if gear != math.floor(gear) or not -1 <= gear <= 6:
         raise ProtocolError(f"action: gear must be an integer in -1..6, got {gear}")

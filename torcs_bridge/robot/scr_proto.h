@@ -34,14 +34,18 @@ struct ScrAction {
 
 void scr_default_action(ScrAction *a);
 
-/* Parse "(accel a)(brake b)(gear g)(steer s)(clutch c)(focus f)(meta m)" (any subset, any
- * order, each at most once, optional spaces between groups, one optional trailing NUL).
- * Returns 1 and fills *a when the whole datagram is valid, 0 otherwise (then *a is
- * untouched). Numbers follow [-+]?(digits[.digits*]|.digits)([eE][-+]?digits)? and must be
- * finite; gear must be an integer in -1..6 and meta 0 or 1. */
+/* Parse an action datagram as the SCR server reads it: groups "(name v ...)" in any order,
+ * whitespace (space, tab, CR, LF) around groups and values, trailing whitespace and NULs.
+ * Names are [A-Za-z][A-Za-z0-9_]*. Groups other than accel, brake, gear, steer, clutch,
+ * focus, meta are skipped (their body may hold anything but parentheses and NUL). The used
+ * groups are strict: each at most once, one number each (focus: one or five, the first is
+ * used), numbers [-+]?(digits[.digits*]|.digits)([eE][-+]?digits)? and finite, gear an
+ * integer in -1..6, meta 0 or 1; continuous fields are clipped. At least one used group.
+ * Returns 1 and fills *a when the datagram is valid, 0 otherwise (then *a is untouched). */
 int scr_parse_action(const char *buf, size_t len, ScrAction *a);
 
-/* Parse "ID(init a1 ... a19)": ID is 1-32 of [A-Za-z0-9_], 19 angles in [-90, 90] deg.
+/* Parse "ID(init a1 ... a19)": ID is 1-32 of [A-Za-z0-9_-], 19 angles in [-90, 90] deg
+ * separated by whitespace, trailing whitespace and NULs allowed.
  * Returns 1 and fills angles on success, 0 otherwise. */
 int scr_parse_init(const char *buf, size_t len, double angles[SCR_N_TRACK]);
 

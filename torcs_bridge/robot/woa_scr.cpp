@@ -17,10 +17,21 @@
  *                         the process exits with status 3; scr: wait per step (default 10),
  *                         after which the last action is reused and counted
  *   WOA_SCR_IDENT_MS      deadline for the client's identification (default 30000), after
- *                         which the process exits with status 4
+ *                         which the process exits with status 4; scr mode: also the wait
+ *                         for the client's first action (timeouts count from its answer)
+ *   WOA_SCR_BIND_WAIT_MS  how long to retry a bind to a port in use (default 0: fail at
+ *                         once, status 5); a spare started ahead on the port of a running
+ *                         race binds as soon as that race lets the port go
+ *   WOA_SCR_PARENT_FD     read end of a pipe whose write end the launching process holds:
+ *                         when it closes (the launcher died), the process exits with status 6
+ *   WOA_SCR_WARN_STEPS    scr mode: warn on stderr when every datagram of the client was
+ *                         rejected for this many steps in a row (default 50)
+ * On start-up the robot prints "woa_scr: listening on ADDR:PORT" once bound.
  * Steps before the race start (simulated time < 0, gear forced to neutral) are driven
  * internally and not sent. meta = 1 marks the car finished: the race ends within ~2 s of
- * simulated time (driven internally, braking), rbShutdown sends ***shutdown***.
+ * simulated time (driven internally, braking). Lockstep mode: rbShutdown then sends
+ * ***shutdown***. Scr mode: the robot answers ***restart*** at once and lets the port go, so
+ * that the next race (torcs_bridge.server starts it) binds the same port.
  */
 #include <arpa/inet.h>
 #include <errno.h>
@@ -50,6 +61,7 @@
 #define EXIT_STEP_DEADLINE 3
 #define EXIT_IDENT_DEADLINE 4
 #define EXIT_SOCKET 5
+#define EXIT_ORPHAN 6
 #define SENSOR_RANGE 200.0
 
 namespace {
@@ -69,6 +81,13 @@ struct Robot {
     double prev_from_start = -1.0;
     double dist_raced = 0.0;
     long steps = 0, timeouts = 0, ignored = 0;
+    int parent_fd = -1;      /* watchdog pipe (WOA_SCR_PARENT_FD), -1 when not given */
+    int bind_wait_ms = 0;
+    int warn_steps = 50;
+    bool answered = false;   /* the client sent a valid action since identification */
+    long rejected_streak = 0; /* steps in a row whose client datagrams were all rejected */
+    long rejected_now = 0;   /* client datagrams rejected while waiting for this step */
+    char last_rejected[64] = "";
 };
 
 Robot R;
@@ -142,6 +161,37 @@ void build_borders(tTrack *track)
     R.grid.build(edges, track->length, 4.0);
 }
 
+/* Exit when the launching process has gone (its end of the watchdog pipe closed). */
+void check_parent(short revents)
+{
+    if (revents & (POLLIN | POLLHUP | POLLERR)) {
+        fprintf(stderr, "woa_scr: the launching process ended; exiting\n");
+        _exit(EXIT_ORPHAN);
+    }
+}
+
+/* Sleep up to ms, returning early (and exiting) when the launching process has gone. */
+void nap(int ms)
+{
+    if (R.parent_fd < 0) {
+        poll(nullptr, 0, ms);
+        return;
+    }
+    pollfd pfd{R.parent_fd, POLLIN, 0};
+    if (poll(&pfd, 1, ms) > 0) check_parent(pfd.revents);
+}
+
+/* bind, retrying while the port is in use for up to R.bind_wait_ms. */
+int bind_port(const sockaddr_in &sa)
+{
+    double deadline = now_ms() + R.bind_wait_ms;
+    for (;;) {
+        if (bind(R.fd, (const sockaddr *)&sa, sizeof(sa)) == 0) return 0;
+        if (errno != EADDRINUSE || now_ms() >= deadline) return -1;
+        nap(2);
+    }
+}
+
 void open_socket()
 {
     const char *addr = getenv("WOA_SCR_ADDR");
@@ -158,6 +208,10 @@ void open_socket()
     }
     R.step_ms = env_int("WOA_SCR_STEP_MS", R.lockstep ? 60000 : 10);
     R.ident_ms = env_int("WOA_SCR_IDENT_MS", 30000);
+    R.bind_wait_ms = env_int("WOA_SCR_BIND_WAIT_MS", 0);
+    R.warn_steps = env_int("WOA_SCR_WARN_STEPS", 50);
+    const char *pfd = getenv("WOA_SCR_PARENT_FD");
+    R.parent_fd = pfd && *pfd ? env_int("WOA_SCR_PARENT_FD", -1) : -1;
     R.fd = socket(AF_INET, SOCK_DGRAM, 0);
     if (R.fd < 0) {
         perror("woa_scr: socket");
@@ -172,10 +226,12 @@ void open_socket()
         fprintf(stderr, "woa_scr: bad WOA_SCR_ADDR=%s (want an IPv4 address)\n", addr);
         exit(EXIT_SOCKET);
     }
-    if (bind(R.fd, (sockaddr *)&sa, sizeof(sa)) != 0) {
-        fprintf(stderr, "woa_scr: bind %s:%d: %s\n", addr, port, strerror(errno));
+    if (bind_port(sa) != 0) {
+        fprintf(stderr, "woa_scr: bind %s:%d: %s (UDP port taken by another program?)\n",
+                addr, port, strerror(errno));
         exit(EXIT_SOCKET);
     }
+    fprintf(stderr, "woa_scr: listening on %s:%d\n", addr, port);
 }
 
 /* Receive one datagram within timeout_ms; returns its length (0 for an empty datagram),
@@ -183,10 +239,12 @@ void open_socket()
  * than the buffer. */
 ssize_t recv_within(char *buf, size_t cap, double timeout_ms, sockaddr_in *from, bool *trunc)
 {
-    pollfd pfd{R.fd, POLLIN, 0};
+    pollfd pfd[2] = {{R.fd, POLLIN, 0}, {R.parent_fd, POLLIN, 0}};
     int ms = timeout_ms <= 0 ? 0 : (int)ceil(timeout_ms);
-    int rc = poll(&pfd, 1, ms);
+    int rc = poll(pfd, R.parent_fd >= 0 ? 2 : 1, ms);
     if (rc <= 0) return -1;
+    if (R.parent_fd >= 0) check_parent(pfd[1].revents);
+    if (!(pfd[0].revents & POLLIN)) return -2;
     socklen_t fl = sizeof(*from);
     ssize_t n = recvfrom(R.fd, buf, cap, MSG_TRUNC | MSG_DONTWAIT, (sockaddr *)from, &fl);
     if (n < 0) return -2;
@@ -229,11 +287,43 @@ void wait_identification()
     }
 }
 
-/* Wait for the client's action (lockstep: until the deadline; scr: a short wait). */
+/* Remember a rejected datagram of the client (printable excerpt) for the warnings. */
+void note_rejected(const char *buf, ssize_t n)
+{
+    R.rejected_now++;
+    size_t k = 0;
+    for (ssize_t j = 0; j < n && k + 5 < sizeof(R.last_rejected); j++) {
+        unsigned char c = (unsigned char)buf[j];
+        if (c >= 32 && c < 127 && c != '\\') {
+            R.last_rejected[k++] = (char)c;
+        } else {
+            k += snprintf(R.last_rejected + k, sizeof(R.last_rejected) - k, "\\x%02x", c);
+        }
+    }
+    R.last_rejected[k] = '\0';
+}
+
+/* After a step without a valid action: count the streak, warn once when it reaches N. */
+void step_without_action()
+{
+    if (R.rejected_now == 0) return;
+    R.rejected_streak++;
+    if (R.rejected_streak == R.warn_steps) {
+        fprintf(stderr,
+                "woa_scr: warning: every datagram of the client was rejected for %ld steps "
+                "(scrIgnored=%ld; last: \"%s\"); see the action grammar in scr_proto.h\n",
+                R.rejected_streak, R.ignored, R.last_rejected);
+    }
+}
+
+/* Wait for the client's action (lockstep: until the deadline; scr: a short wait, except
+ * for the first action, which may take up to the identification deadline). */
 void receive_action()
 {
     char buf[SCR_MAX_DGRAM + 8];
-    double deadline = now_ms() + R.step_ms;
+    int wait_ms = R.lockstep || R.answered ? R.step_ms : std::max(R.step_ms, R.ident_ms);
+    double deadline = now_ms() + wait_ms;
+    R.rejected_now = 0;
     for (;;) {
         double left = deadline - now_ms();
         sockaddr_in from{};
@@ -242,21 +332,33 @@ void receive_action()
         if (n == -2) continue;
         if (n == -1) {
             if (R.lockstep) {
-                fprintf(stderr, "woa_scr: no action within %d ms at step %ld\n", R.step_ms,
+                fprintf(stderr, "woa_scr: no action within %d ms at step %ld", R.step_ms,
                         R.steps);
+                if (R.rejected_now)
+                    fprintf(stderr, " (%ld datagrams of the client rejected; last: \"%s\")",
+                            R.rejected_now, R.last_rejected);
+                fprintf(stderr, "\n");
                 _exit(EXIT_STEP_DEADLINE);
             }
             R.timeouts++;
+            step_without_action();
             return; /* scr mode: reuse the last action */
         }
         double dummy[SCR_N_TRACK];
         if (same_client(from) && !trunc && scr_parse_init(buf, (size_t)n, dummy)) {
             continue; /* a repeated identification: already answered */
         }
-        if (!same_client(from) || trunc || !scr_parse_action(buf, (size_t)n, &R.action)) {
+        if (!same_client(from)) {
             R.ignored++;
             continue;
         }
+        if (trunc || !scr_parse_action(buf, (size_t)n, &R.action)) {
+            R.ignored++;
+            note_rejected(buf, n);
+            continue;
+        }
+        R.answered = true;
+        R.rejected_streak = 0;
         return;
     }
 }
@@ -348,6 +450,15 @@ size_t build_message(tCarElt *car, tSituation *s, char *buf)
     return (size_t)(p - buf);
 }
 
+/* scr mode, meta = 1: answer ***restart*** and let the port go for the next race. */
+void release_port()
+{
+    static const char restart[] = "***restart***";
+    send_str(restart, sizeof(restart) - 1);
+    close(R.fd);
+    R.fd = -1;
+}
+
 void track_distance(tCarElt *car)
 {
     double d = car->_distFromStartLine;
@@ -401,6 +512,7 @@ void drive(int, tCarElt *car, tSituation *s)
     if (R.action.meta == 1) {
         R.finished = true;
         car->_state |= RM_CAR_STATE_FINISH;
+        if (!R.lockstep) release_port();
     }
 }
 
