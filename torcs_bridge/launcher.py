@@ -174,16 +174,38 @@ def _udp_free(addr: str, port: int) -> bool:
         s.close()
 
 
+def _lock_port(port: int) -> int | None:
+    """The fd of an exclusive lock on port's lock file, or None when another run holds it."""
+    fd = os.open(lock_dir() / f"port-{port}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def lease_fixed_port(port: int, addr: str = "127.0.0.1") -> PortLease:
+    """Reserve the given UDP port; TorcsError naming who holds it when it is not free."""
+    if not 1 <= port <= 65535:
+        raise ValueError(f"port: must lie in 1..65535, got {port}")
+    fd = _lock_port(port)
+    if fd is None:
+        raise TorcsError(f"UDP port {port} is leased by another woa-jax run "
+                         f"(lock file {lock_dir() / f'port-{port}.lock'})")
+    if not _udp_free(addr, port):
+        os.close(fd)
+        raise TorcsError(f"UDP port {addr}:{port} is taken by another program")
+    return PortLease(port, fd)
+
+
 def lease_port(addr: str = "127.0.0.1", tries: int = 200) -> PortLease:
     """Reserve a free UDP port in PORT_RANGE (lock file held until release)."""
     rng = random.Random()
     for _ in range(tries):
         port = rng.randrange(*PORT_RANGE)
-        fd = os.open(lock_dir() / f"port-{port}.lock", os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
+        fd = _lock_port(port)
+        if fd is None:
             continue
         if _udp_free(addr, port):
             return PortLease(port, fd)
@@ -192,9 +214,18 @@ def lease_port(addr: str = "127.0.0.1", tries: int = 200) -> PortLease:
 
 
 class TorcsProcess:
-    """One headless TORCS race with our robot, in its own process group and scratch dir."""
+    """One headless TORCS race with our robot, in its own process group and scratch dir.
 
-    def __init__(self, cfg: RaceConfig, libdir: Path | None = None) -> None:
+    Args:
+        cfg: what to race.
+        libdir: the LIBDIR with our robot (default: the installed one).
+        port: race on this port, leased by the caller (default: lease a free one).
+        bind_wait_ms: how long the robot retries binding a port in use (a spare started
+            ahead on the port of a running race).
+    """
+
+    def __init__(self, cfg: RaceConfig, libdir: Path | None = None, port: int | None = None,
+                 bind_wait_ms: int = 0) -> None:
         if not paths.TORCS_BIN.exists():
             raise TorcsError(f"{paths.TORCS_BIN} not found: run python -m torcs_bridge.install")
         self.cfg = cfg
@@ -202,8 +233,9 @@ class TorcsProcess:
         robot = self.libdir / "drivers" / paths.ROBOT_NAME / f"{paths.ROBOT_NAME}.so"
         if not robot.exists():
             raise TorcsError(f"{robot} not found: run python -m torcs_bridge.install")
-        self.lease = lease_port(cfg.addr)
-        self.port = self.lease.port
+        self.lease = lease_port(cfg.addr) if port is None else None
+        self.port = self.lease.port if self.lease is not None else port
+        self.bind_wait_ms = bind_wait_ms
         self.scratch = Path(tempfile.mkdtemp(prefix="woa-torcs-"))
         self._write_files()
         self.started_at = time.monotonic()
@@ -246,11 +278,24 @@ class TorcsProcess:
         env["WOA_SCR_IDENT_MS"] = str(self.cfg.ident_ms)
         if self.cfg.step_ms is not None:
             env["WOA_SCR_STEP_MS"] = str(self.cfg.step_ms)
+        if self.bind_wait_ms:
+            env["WOA_SCR_BIND_WAIT_MS"] = str(self.bind_wait_ms)
         return env
 
     def alive(self) -> bool:
         """True while the TORCS process runs."""
         return self.proc.poll() is None
+
+    def listening(self) -> bool:
+        """True once the robot has bound its port (its "listening" line is in the log)."""
+        return b"woa_scr: listening on" in self._stderr_head()
+
+    def _stderr_head(self, n: int = 4096) -> bytes:
+        try:
+            with open(self.scratch / "stderr.log", "rb") as f:
+                return f.read(n)
+        except OSError:
+            return b""
 
     def returncode(self) -> int | None:
         """Exit status once ended (negative: killed by that signal)."""
@@ -290,7 +335,8 @@ class TorcsProcess:
         self.kill()
         self.proc.wait()
         shutil.rmtree(self.scratch, ignore_errors=True)
-        self.lease.release()
+        if self.lease is not None:
+            self.lease.release()
 
 
 class Reaper:
