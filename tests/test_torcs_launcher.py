@@ -72,3 +72,23 @@ def test_private_cache_dir_override(monkeypatch, tmp_path):
     assert paths.cache_dir() == tmp_path / "c"
     assert paths.private_libdir() == tmp_path / "c" / "libdir"
     assert not paths.installed()
+
+
+def test_clean_stale_scratch_removes_only_dirs_of_dead_owners(tmp_path):
+    def scratch(name: str, owner: str | None) -> object:
+        d = tmp_path / f"{launcher.SCRATCH_PREFIX}{name}"
+        d.mkdir()
+        if owner is not None:
+            (d / launcher.OWNER_FILE).write_text(owner)
+        return d
+
+    dead = scratch("dead", "999999999 12345")  # no such pid
+    reused = scratch("reused", f"{os.getpid()} 1")  # our pid, another start time
+    mine = scratch("mine", launcher.process_tag(os.getpid()))
+    legacy = scratch("legacy", None)
+    running = scratch("running", "999999999 12345")
+    (running / launcher.TORCS_FILE).write_text(launcher.process_tag(os.getpid()))
+    removed = launcher.clean_stale_scratch(tmp_path)
+    assert sorted(removed) == sorted([dead, reused])
+    assert mine.is_dir() and legacy.is_dir() and running.is_dir()
+    assert not dead.exists() and not reused.exists()

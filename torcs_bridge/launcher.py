@@ -4,6 +4,12 @@ Each instance gets its own scratch LOCALDIR (removed when it ends) and a UDP por
 lock file (``flock`` in a shared lock dir), so two runs on one host never collide. TORCS
 runs as ``torcs-bin -r race.xml`` in its own process group (session); only that group is
 ever signalled, never a process found by name.
+
+Children die with their launcher: each robot holds the read end of a pipe whose write end
+only the launching process has (``WOA_SCR_PARENT_FD``); when that process ends, even by
+SIGKILL, the pipe closes and the robot exits (status 6) at its next wait. Each scratch dir
+names its owner (pid and start time); ``clean_stale_scratch`` removes those of dead owners,
+once per process at the first launch and at every pool or server start.
 """
 
 from __future__ import annotations
@@ -23,11 +29,15 @@ from pathlib import Path
 from torcs_bridge import paths
 
 LOCK_DIR_ENV = "WOA_TORCS_LOCK_DIR"
+SCRATCH_PREFIX = "woa-torcs-"
+OWNER_FILE = "owner"  # "<pid> <start time>" of the launching process
+TORCS_FILE = "torcs.pid"  # the same for the torcs-bin process
 PORT_RANGE = (23000, 27000)
 EXIT_REASONS = {
     3: "lockstep deadline: the client sent no action in time",
     4: "identification deadline: no client identified in time",
     5: "robot socket/option error",
+    6: "the launching process ended",
 }
 
 
@@ -213,6 +223,60 @@ def lease_port(addr: str = "127.0.0.1", tries: int = 200) -> PortLease:
     raise TorcsError(f"no free UDP port in {PORT_RANGE} after {tries} tries")
 
 
+def _start_time(pid: int) -> str | None:
+    """The start time (clock ticks since boot) of a running, non-zombie process, else None."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat[stat.rindex(")") + 2:].split()
+    return None if fields[0] in ("Z", "X") else fields[19]
+
+
+def process_tag(pid: int) -> str:
+    """"<pid> <start time>": names one process even after its pid is reused."""
+    return f"{pid} {_start_time(pid)}"
+
+
+def tag_alive(tag: str) -> bool:
+    """True while the process a process_tag names still runs."""
+    pid, _, start = tag.partition(" ")
+    return pid.isdigit() and _start_time(int(pid)) == start
+
+
+def _scratch_in_use(d: Path) -> bool:
+    for name in (OWNER_FILE, TORCS_FILE):
+        try:
+            if tag_alive((d / name).read_text().strip()):
+                return True
+        except OSError:
+            continue
+    return False
+
+
+def clean_stale_scratch(root: Path | None = None) -> list[Path]:
+    """Remove the scratch dirs whose owner and TORCS process are both gone; returns them.
+
+    Dirs without an owner file (made before owners were recorded) are left alone.
+    """
+    removed = []
+    for d in Path(root or tempfile.gettempdir()).glob(f"{SCRATCH_PREFIX}*"):
+        if (d / OWNER_FILE).exists() and not _scratch_in_use(d):
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+    return removed
+
+
+_cleaned_once = False
+
+
+def _clean_once() -> None:
+    global _cleaned_once
+    if not _cleaned_once:
+        _cleaned_once = True
+        clean_stale_scratch()
+
+
 class TorcsProcess:
     """One headless TORCS race with our robot, in its own process group and scratch dir.
 
@@ -236,20 +300,33 @@ class TorcsProcess:
         self.lease = lease_port(cfg.addr) if port is None else None
         self.port = self.lease.port if self.lease is not None else port
         self.bind_wait_ms = bind_wait_ms
-        self.scratch = Path(tempfile.mkdtemp(prefix="woa-torcs-"))
+        _clean_once()
+        self.scratch = Path(tempfile.mkdtemp(prefix=SCRATCH_PREFIX))
         self._write_files()
         self.started_at = time.monotonic()
         self.ended_at: float | None = None
-        with open(self.scratch / "stderr.log", "wb") as err:
-            self.proc = subprocess.Popen(
-                self._argv(),
-                cwd=paths.DATADIR,
-                env=self._env(),
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL,
-                stderr=err,
-                start_new_session=True,
-            )
+        watch_r, self._watchdog = os.pipe()  # the robot exits when our end closes
+        try:
+            with open(self.scratch / "stderr.log", "wb") as err:
+                self.proc = subprocess.Popen(
+                    self._argv(),
+                    cwd=paths.DATADIR,
+                    env=self._env(watch_r),
+                    stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL,
+                    stderr=err,
+                    start_new_session=True,
+                    pass_fds=(watch_r,),
+                )
+        except BaseException:
+            os.close(self._watchdog)
+            shutil.rmtree(self.scratch, ignore_errors=True)
+            if self.lease is not None:
+                self.lease.release()
+            raise
+        finally:
+            os.close(watch_r)
+        (self.scratch / TORCS_FILE).write_text(process_tag(self.proc.pid))
 
     def _write_files(self) -> None:
         local = self.scratch / "local"
@@ -258,6 +335,7 @@ class TorcsProcess:
         (local / "config" / "raceengine.xml").write_text(RACEENGINE_XML)
         (local / "drivers" / paths.ROBOT_NAME / f"{paths.ROBOT_NAME}.xml").write_text(ROBOT_XML)
         (self.scratch / "race.xml").write_text(race_xml(self.cfg))
+        (self.scratch / OWNER_FILE).write_text(process_tag(os.getpid()))
 
     def _argv(self) -> list[str]:
         return [
@@ -268,7 +346,7 @@ class TorcsProcess:
             "-r", str(self.scratch / "race.xml"),
         ]
 
-    def _env(self) -> dict[str, str]:
+    def _env(self, watchdog_fd: int) -> dict[str, str]:
         env = {k: v for k, v in os.environ.items() if not k.startswith("WOA_SCR_")}
         env.pop("DISPLAY", None)
         env["LD_LIBRARY_PATH"] = f"{self.libdir / 'lib'}"
@@ -278,6 +356,7 @@ class TorcsProcess:
         env["WOA_SCR_IDENT_MS"] = str(self.cfg.ident_ms)
         if self.cfg.step_ms is not None:
             env["WOA_SCR_STEP_MS"] = str(self.cfg.step_ms)
+        env["WOA_SCR_PARENT_FD"] = str(watchdog_fd)
         if self.bind_wait_ms:
             env["WOA_SCR_BIND_WAIT_MS"] = str(self.bind_wait_ms)
         return env
@@ -334,6 +413,9 @@ class TorcsProcess:
                 pass
         self.kill()
         self.proc.wait()
+        if self._watchdog >= 0:
+            os.close(self._watchdog)
+            self._watchdog = -1
         shutil.rmtree(self.scratch, ignore_errors=True)
         if self.lease is not None:
             self.lease.release()

@@ -35,7 +35,8 @@ from sim_track import rules as srules
 from sim_track.rules import EpisodeRules
 from torcs_bridge import client, paths, protocol, scripted
 from torcs_bridge.client import EpisodeOver, ScrClient, TorcsDied, TorcsTimeout
-from torcs_bridge.launcher import RaceConfig, Reaper, TorcsError, TorcsProcess
+from torcs_bridge.launcher import (RaceConfig, Reaper, TorcsError, TorcsProcess,
+                                   clean_stale_scratch)
 
 DIST = protocol.CORE_DIST
 TIMEOUTS = protocol.CORE_TIMEOUTS
@@ -126,6 +127,7 @@ class TorcsPool:
         self.ident_timeout_s = ident_timeout_s
         self.max_retries = max_retries
         self.max_timeouts = max_timeouts
+        clean_stale_scratch()  # of drivers that died before they could
         self.slots = [Slot() for _ in range(n)]
         self.reaper = Reaper()
         self.stats = PoolStats()

@@ -25,7 +25,8 @@ import dataclasses
 import sys
 import time
 
-from torcs_bridge.launcher import RaceConfig, TorcsProcess, lease_fixed_port, lease_port
+from torcs_bridge.launcher import (RaceConfig, TorcsProcess, clean_stale_scratch,
+                                   lease_fixed_port, lease_port)
 
 BIND_WAIT_MS = 86_400_000  # a spare waits for the port up to a day
 SERVER_IDENT_MS = 86_400_000  # a race waits for its client up to a day
@@ -43,6 +44,7 @@ class ScrServer:
         if race.mode != "scr":
             raise ValueError(f"race.mode: {race.mode!r}; ScrServer serves 'scr' (lockstep "
                              "races end with ***shutdown***, one process per episode)")
+        clean_stale_scratch()
         self.race = race
         self.lease = lease_port(race.addr) if port is None else lease_fixed_port(port,
                                                                                  race.addr)
