@@ -92,3 +92,29 @@ def test_clean_stale_scratch_removes_only_dirs_of_dead_owners(tmp_path):
     assert sorted(removed) == sorted([dead, reused])
     assert mine.is_dir() and legacy.is_dir() and running.is_dir()
     assert not dead.exists() and not reused.exists()
+
+
+def test_non_loopback_addr_needs_the_flag():
+    with pytest.raises(ValueError, match="allow_remote"):
+        launcher.RaceConfig(addr="0.0.0.0")
+    with pytest.raises(ValueError, match="not an IPv4 address"):
+        launcher.RaceConfig(addr="localhost")
+    assert launcher.RaceConfig(addr="0.0.0.0", allow_remote=True).addr == "0.0.0.0"
+    assert launcher.RaceConfig(addr="127.0.0.2").addr == "127.0.0.2"
+
+
+def test_missing_native_library_warns_and_native_mode_names_the_fix(monkeypatch):
+    from torcs_bridge import host_call, native
+    from torcs_bridge.batch_env import TorcsBatchEnv
+    from torcs_bridge.pool import TorcsPool
+
+    monkeypatch.setattr(native, "_lib", None)
+    monkeypatch.setattr(native, "_load_error", None)
+    monkeypatch.setattr(paths, "native_lib", lambda: None)
+    monkeypatch.delenv(host_call.MODE_ENV, raising=False)
+    with pytest.warns(RuntimeWarning, match="native TORCS step is not used .*install"):
+        env = TorcsBatchEnv(1, pool=TorcsPool(1, prelaunch=False))
+    assert env.host_call_mode in host_call.MODES
+    env.close()
+    with pytest.raises(RuntimeError, match="torcs_bridge.install"):
+        TorcsBatchEnv(1, pool=TorcsPool(1, prelaunch=False), host_call_mode="native")

@@ -4,7 +4,6 @@ for more than a few seconds, and no scratch dir after the next start."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -8,8 +8,7 @@ import time
 
 import pytest
 
-from tests.test_torcs_protocol import (SNAKEOIL_ACTION, VALID_ACTIONS, fuzz_corpus,
-                                     python_verdict)
+from tests.test_torcs_protocol import SNAKEOIL_ACTION, VALID_ACTIONS, fuzz_corpus, python_verdict
 from tests.torcs_support import robot_installed, torcs_marks  # noqa: F401
 from torcs_bridge import protocol
 from torcs_bridge.client import ScrClient

@@ -21,5 +21,7 @@ def torcs_marks(timeout_s: int) -> list:
 @pytest.fixture(scope="module", autouse=True)
 def robot_installed():
     """Fail (not skip) when TORCS is there but the project's robot was never installed."""
-    if not paths.installed():
-        pytest.fail("TORCS is installed but the robot is not: run python -m torcs_bridge.install")
+    problem = paths.install_problem()
+    if problem is not None:
+        pytest.fail(f"TORCS is installed but the robot is not usable ({problem}): run python -m "
+                    "torcs_bridge.install")

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import os
+import warnings
 from typing import Any
 
 import jax
@@ -83,6 +84,12 @@ class TorcsBatchEnv:
                  host_call_mode: str | None = None) -> None:
         self.n = int(n)
         self.host_call_mode = host_call_mode or default_step_mode()
+        if host_call_mode is None and self.host_call_mode != "native" \
+                and os.environ.get(MODE_ENV) is None:
+            warnings.warn(f"torcs_bridge: the native TORCS step is not used "
+                          f"({native.load_error()}); every step of this env goes through the "
+                          f"slower Python host call ({self.host_call_mode!r})",
+                          RuntimeWarning, stacklevel=2)
         if self.host_call_mode not in STEP_MODES:
             raise ValueError(f"host_call_mode: {self.host_call_mode!r}; allowed {STEP_MODES}")
         # the host calls of reset and of a native step's Python part
@@ -259,10 +266,8 @@ def pool_stats() -> dict[str, dict[str, int]]:
 
 
 def check_installed() -> None:
-    """Raise RuntimeError naming the fix when TORCS or the robot is missing."""
-    if not paths.TORCS_BIN.exists():
-        raise RuntimeError(f"TORCS is not installed ({paths.TORCS_BIN} missing): "
-                           "run python -m torcs_bridge.install")
-    if not paths.installed():
-        raise RuntimeError("the woa_scr robot is not installed/verified: "
-                           "run python -m torcs_bridge.install")
+    """Raise RuntimeError naming the cause and the fix when TORCS or the robot is missing,
+    or an installed file is not the verified build (paths.install_problem)."""
+    problem = paths.install_problem()
+    if problem is not None:
+        raise RuntimeError(f"{problem}: run python -m torcs_bridge.install")

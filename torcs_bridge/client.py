@@ -36,6 +36,8 @@ class ScrClient:
         addr: the server's address.
         alive: optional callable, False once the server's process has ended.
         timeout_s: default wait for each server message.
+        why: optional callable, the message of TorcsDied (e.g. TorcsProcess.failure_report:
+            the exit reason and the tails of TORCS's output).
     """
 
     def __init__(
@@ -44,6 +46,7 @@ class ScrClient:
         addr: str = "127.0.0.1",
         alive: Callable[[], bool] | None = None,
         timeout_s: float = 10.0,
+        why: Callable[[], str] | None = None,
     ) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((addr, 0))
@@ -51,6 +54,7 @@ class ScrClient:
         self._slice = POLL_S
         self.sock.settimeout(self._slice)
         self.alive = alive or (lambda: True)
+        self.why = why or (lambda: "TORCS process ended")
         self.timeout_s = timeout_s
         self.last_raw: bytes = b""
 
@@ -92,7 +96,7 @@ class ScrClient:
             if deadline is None:
                 deadline = now + timeout_s - self._slice
             if not self.alive():
-                raise TorcsDied("TORCS process ended")
+                raise TorcsDied(self.why())
             left = deadline - now
             if left <= 0:
                 self._set_slice(POLL_S)

@@ -204,6 +204,16 @@ def build_native(cache: Path) -> Path:
     return lib
 
 
+def drop_corrupt_builds(stamp: dict) -> None:
+    """Remove cached build outputs that are no longer the files the stamp verified."""
+    checks = [(Path(stamp.get("build", "")) / f"{paths.ROBOT_NAME}.so", stamp.get("robot_sha256")),
+              (Path(stamp.get("native_lib", "")), stamp.get("native_sha256"))]
+    for path, want in checks:
+        if want and path.is_file() and paths.file_sha256(path) != want:
+            log(f"{path} is not the verified build: rebuilding it")
+            shutil.rmtree(path.parent, ignore_errors=True)
+
+
 def make_libdir(build: Path) -> Path:
     """The private LIBDIR: symlinks to the system one, plus drivers/woa_scr (rebuilt)."""
     lib = paths.private_libdir()
@@ -229,7 +239,7 @@ def verify(steps: int = 200) -> dict:
     t0 = time.monotonic()
     proc = TorcsProcess(RaceConfig(track="aalborg", ident_ms=20000, step_ms=20000))
     try:
-        cli = ScrClient(proc.port, alive=proc.alive, timeout_s=20.0)
+        cli = ScrClient(proc.port, alive=proc.alive, timeout_s=20.0, why=proc.failure_report)
         cli.identify(timeout_s=20.0)
         s = cli.recv_sensors()
         for _ in range(steps):
@@ -254,10 +264,14 @@ def install(force: bool = False, keep_source: bool = False) -> dict:
     cache = paths.cache_dir()
     cache.mkdir(parents=True, exist_ok=True)
     stamp = paths.read_stamp()
-    if (not force and paths.installed() and stamp and stamp.get("source_hash") == source_hash()
+    problem = paths.install_problem()
+    if (not force and problem is None and stamp and stamp.get("source_hash") == source_hash()
             and stamp.get("native_hash") == paths.native_hash()):
         log(f"already installed ({paths.stamp_path()})")
         return stamp
+    if problem is not None and stamp is not None:
+        log(f"reinstalling: {problem}")
+        drop_corrupt_builds(stamp)
     if force:
         shutil.rmtree(cache / "include", ignore_errors=True)
         shutil.rmtree(cache / "build", ignore_errors=True)
@@ -288,6 +302,8 @@ def install(force: bool = False, keep_source: bool = False) -> dict:
         "install_seconds": round(time.monotonic() - t0, 1),
         "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }
+    record["robot_sha256"] = paths.file_sha256(paths.robot_so())
+    record["native_sha256"] = paths.file_sha256(native)
     paths.stamp_path().write_text(json.dumps(record, indent=2))
     log(f"done in {record['install_seconds']} s: {paths.stamp_path()}")
     return record
@@ -303,9 +319,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check", action="store_true", help="only report whether installed")
     args = ap.parse_args(argv)
     if args.check:
-        ok = paths.installed()
-        print("installed" if ok else "not installed")
-        return 0 if ok else 1
+        problem = paths.install_problem()
+        print("installed" if problem is None else f"not installed: {problem}")
+        return 0 if problem is None else 1
     try:
         install(force=args.force, keep_source=args.keep_source)
     except InstallError as e:

@@ -15,6 +15,7 @@ once per process at the first launch and at every pool or server start.
 from __future__ import annotations
 
 import fcntl
+import ipaddress
 import os
 import random
 import shutil
@@ -57,6 +58,9 @@ class RaceConfig:
     step_ms: int | None = None  # robot default: 60000 (lockstep) or 10 (scr)
     ident_ms: int = 30000
     addr: str = "127.0.0.1"
+    # a non-loopback addr serves other hosts too: the first sender of a valid init gets
+    # the race (as with the SCR server), so it must be asked for explicitly
+    allow_remote: bool = False
 
     def __post_init__(self) -> None:
         tracks = paths.track_categories()
@@ -64,6 +68,15 @@ class RaceConfig:
             raise ValueError(f"track: {self.track!r} is not installed; allowed {sorted(tracks)}")
         if self.mode not in ("lockstep", "scr"):
             raise ValueError(f"mode: {self.mode!r}; allowed 'lockstep', 'scr'")
+        try:
+            ip = ipaddress.IPv4Address(self.addr)
+        except ValueError:
+            raise ValueError(f"addr: {self.addr!r} is not an IPv4 address (e.g. 127.0.0.1)"
+                             ) from None
+        if not ip.is_loopback and not self.allow_remote:
+            raise ValueError(f"addr: {self.addr} is not a loopback address; any host that "
+                             "reaches it could take the race (the first valid init gets it): "
+                             "pass allow_remote=True to serve it anyway")
         if self.laps < 1:
             raise ValueError(f"laps: must be >= 1, got {self.laps}")
         for name in ("fuel_factor", "damage_factor"):
@@ -307,13 +320,14 @@ class TorcsProcess:
         self.ended_at: float | None = None
         watch_r, self._watchdog = os.pipe()  # the robot exits when our end closes
         try:
-            with open(self.scratch / "stderr.log", "wb") as err:
+            with open(self.scratch / "stderr.log", "wb") as err, \
+                    open(self.scratch / "stdout.log", "wb") as out:
                 self.proc = subprocess.Popen(
                     self._argv(),
                     cwd=paths.DATADIR,
                     env=self._env(watch_r),
                     stdin=subprocess.DEVNULL,
-                    stdout=subprocess.DEVNULL,
+                    stdout=out,
                     stderr=err,
                     start_new_session=True,
                     pass_fds=(watch_r,),
@@ -380,12 +394,19 @@ class TorcsProcess:
         """Exit status once ended (negative: killed by that signal)."""
         return self.proc.poll()
 
-    def stderr_tail(self, n: int = 2000) -> str:
-        """The end of TORCS' stderr (robot messages), for error reports."""
+    def _tail(self, name: str, n: int) -> str:
         try:
-            return (self.scratch / "stderr.log").read_bytes()[-n:].decode(errors="replace")
+            return (self.scratch / name).read_bytes()[-n:].decode(errors="replace")
         except OSError:
             return ""
+
+    def stderr_tail(self, n: int = 2000) -> str:
+        """The end of TORCS' stderr (robot messages), for error reports."""
+        return self._tail("stderr.log", n)
+
+    def stdout_tail(self, n: int = 2000) -> str:
+        """The end of TORCS' stdout (where TORCS says why a robot did not load)."""
+        return self._tail("stdout.log", n)
 
     def describe_exit(self) -> str:
         """A human-readable reason for the exit status."""
@@ -394,7 +415,20 @@ class TorcsProcess:
             return "running"
         if rc < 0:
             return f"killed by signal {-rc}"
+        if rc == 5 and "woa_scr: bind" in self.stderr_tail():
+            return f"UDP port {self.cfg.addr}:{self.port} is taken by another program"
+        if "No driver for that race" in self.stdout_tail():
+            return (f"TORCS could not load the robot {self.libdir / 'drivers' / paths.ROBOT_NAME}"
+                    " (see its stdout): run python -m torcs_bridge.install")
         return EXIT_REASONS.get(rc, f"exit status {rc}")
+
+    def failure_report(self) -> str:
+        """Why the instance ended, with the tails of the robot's stderr and TORCS's stdout."""
+        lines = [f"TORCS process on port {self.port} ended: {self.describe_exit()}"]
+        for name, tail in (("stderr", self.stderr_tail(1500)), ("stdout", self.stdout_tail(1500))):
+            if tail.strip():
+                lines.append(f"--- TORCS {name} (end) ---\n{tail.strip()}")
+        return "\n".join(lines)
 
     def kill(self) -> None:
         """SIGKILL this instance's own process group (only if it is still ours and alive)."""

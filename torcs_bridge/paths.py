@@ -41,15 +41,42 @@ def read_stamp() -> dict | None:
         return None
 
 
-def installed() -> bool:
-    """True when TORCS is present and the robot was built, installed and verified."""
+def robot_so() -> Path:
+    """The installed robot module, as TORCS loads it."""
+    return private_libdir() / "drivers" / ROBOT_NAME / f"{ROBOT_NAME}.so"
+
+
+def file_sha256(path: Path) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def install_problem() -> str | None:
+    """Why TORCS and the robot are not usable as installed (None when they are): TORCS
+    missing, no verified install record, or an installed file missing or not the verified
+    build (its SHA-256 differs from install.json's)."""
+    if not TORCS_BIN.exists():
+        return f"TORCS is not installed ({TORCS_BIN} missing)"
     stamp = read_stamp()
-    return (
-        TORCS_BIN.exists()
-        and stamp is not None
-        and stamp.get("verified") is True
-        and (private_libdir() / "drivers" / ROBOT_NAME / f"{ROBOT_NAME}.so").exists()
-    )
+    if stamp is None or stamp.get("verified") is not True:
+        return f"the {ROBOT_NAME} robot is not installed/verified ({stamp_path()})"
+    files = {"robot": (robot_so(), stamp.get("robot_sha256"))}
+    if stamp.get("native_lib"):
+        files["native step"] = (Path(stamp["native_lib"]), stamp.get("native_sha256"))
+    for what, (path, want) in files.items():
+        if want is None:
+            return f"{stamp_path()} records no {what} hash (an older install)"
+        if not path.exists():
+            return f"the installed {what} {path} is missing"
+        if file_sha256(path) != want:
+            return f"the installed {what} {path} is not the verified build (SHA-256 differs)"
+    return None
+
+
+def installed() -> bool:
+    """True when TORCS is present and the robot was built, installed and verified, and the
+    installed files are those verified (install_problem)."""
+    return install_problem() is None
 
 
 def track_categories() -> dict[str, str]:

@@ -35,8 +35,7 @@ from sim_track import rules as srules
 from sim_track.rules import EpisodeRules
 from torcs_bridge import client, paths, protocol, scripted
 from torcs_bridge.client import EpisodeOver, ScrClient, TorcsDied, TorcsTimeout
-from torcs_bridge.launcher import (RaceConfig, Reaper, TorcsError, TorcsProcess,
-                                   clean_stale_scratch)
+from torcs_bridge.launcher import RaceConfig, Reaper, TorcsError, TorcsProcess, clean_stale_scratch
 
 DIST = protocol.CORE_DIST
 TIMEOUTS = protocol.CORE_TIMEOUTS
@@ -160,7 +159,7 @@ class TorcsPool:
             proc = self._launch()
         s.proc = proc
         s.cli = ScrClient(proc.port, addr=self.race.addr, alive=proc.alive,
-                          timeout_s=self.step_timeout_s)
+                          timeout_s=self.step_timeout_s, why=proc.failure_report)
         s.cli.identify(self.scr_angles, timeout_s=self.ident_timeout_s)
         s.core = s.cli.recv_core()
         s.history, s.t, s.no_progress, s.retries = [], 0, 0, 0

@@ -25,8 +25,13 @@ import dataclasses
 import sys
 import time
 
-from torcs_bridge.launcher import (RaceConfig, TorcsProcess, clean_stale_scratch,
-                                   lease_fixed_port, lease_port)
+from torcs_bridge.launcher import (
+    RaceConfig,
+    TorcsProcess,
+    clean_stale_scratch,
+    lease_fixed_port,
+    lease_port,
+)
 
 BIND_WAIT_MS = 86_400_000  # a spare waits for the port up to a day
 SERVER_IDENT_MS = 86_400_000  # a race waits for its client up to a day
