@@ -43,9 +43,6 @@ def _first_message_error(proc: TorcsProcess) -> str:
 
 
 def test_corrupt_robot_is_named_and_reinstalled(tmp_path, monkeypatch):
-    if paths.read_stamp().get("source_hash") != install.source_hash():
-        pytest.fail("the installed robot is not of these sources: run python -m "
-                    "torcs_bridge.install")
     _copy_install(tmp_path)
     monkeypatch.setenv(paths.CACHE_ENV, str(tmp_path))
     assert paths.installed()

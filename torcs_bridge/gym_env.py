@@ -20,7 +20,7 @@ from sim_track import obs as sobs
 from sim_track import rules as srules
 from sim_track.rules import EpisodeRules
 from torcs_bridge.launcher import RaceConfig
-from torcs_bridge.pool import TorcsPool, raw_obs
+from torcs_bridge.pool import DEFAULT_MAX_TIMEOUTS, TorcsPool, raw_obs
 
 
 class TorcsEnv(gym.Env):
@@ -34,6 +34,8 @@ class TorcsEnv(gym.Env):
         rules: a rule-set name of ``sim_track.rules.RULE_SETS`` ("paper", "reference") or
             an EpisodeRules; the keywords above that are given replace its fields.
         offroad_ends: whether off the road ends the episode (None: the rule set's).
+        max_timeouts: scr mode: client timeouts after which an episode is invalid (its
+            info["invalid"], truncated); default the pool's.
     """
 
     metadata = {"render_modes": []}
@@ -48,6 +50,7 @@ class TorcsEnv(gym.Env):
         prelaunch: bool = True,
         rules: str | EpisodeRules = "paper",
         offroad_ends: bool | None = None,
+        max_timeouts: int = DEFAULT_MAX_TIMEOUTS,
     ) -> None:
         self.track = track
         self.rules = srules.rules(rules, max_steps=max_steps, min_progress_kmh=min_progress_kmh,
@@ -56,7 +59,8 @@ class TorcsEnv(gym.Env):
         # finite bounds far outside anything a car on (or just off) the road reports
         self.observation_space = gym.spaces.Box(-1e3, 1e3, (sobs.OBS_DIM,), np.float32)
         self.action_space = gym.spaces.Box(sobs.ACTION_LOW, sobs.ACTION_HIGH, dtype=np.float32)
-        self.pool = TorcsPool(1, race=RaceConfig(track=track, mode=mode), prelaunch=prelaunch)
+        self.pool = TorcsPool(1, race=RaceConfig(track=track, mode=mode), prelaunch=prelaunch,
+                              max_timeouts=max_timeouts)
         self._needs_reset = True
 
     def reset(self, *, seed: int | None = None, options: dict | None = None

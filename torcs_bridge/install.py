@@ -18,7 +18,6 @@ Everything is written under ``$WOA_TORCS_CACHE`` (default ``~/.cache/woa-jax/tor
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import shutil
@@ -170,11 +169,7 @@ def fetch_headers(cache: Path) -> Path:
 
 def source_hash() -> str:
     """Hash of the robot's sources and build file (rebuild when it changes)."""
-    h = hashlib.sha256()
-    for f in sorted(paths.ROBOT_SRC.glob("*")):
-        if f.is_file() and f.suffix in (".cpp", ".h", "") and f.name != "COPYING":
-            h.update(f.name.encode() + f.read_bytes())
-    return h.hexdigest()[:16]
+    return paths.robot_source_hash()
 
 
 def build_robot(cache: Path, inc: Path) -> Path:

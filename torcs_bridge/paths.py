@@ -41,6 +41,15 @@ def read_stamp() -> dict | None:
         return None
 
 
+def robot_source_hash() -> str:
+    """Hash of the robot's sources and build file (install rebuilds when it changes)."""
+    h = hashlib.sha256()
+    for f in sorted(ROBOT_SRC.glob("*")):
+        if f.is_file() and f.suffix in (".cpp", ".h", "") and f.name != "COPYING":
+            h.update(f.name.encode() + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def robot_so() -> Path:
     """The installed robot module, as TORCS loads it."""
     return private_libdir() / "drivers" / ROBOT_NAME / f"{ROBOT_NAME}.so"
@@ -53,13 +62,17 @@ def file_sha256(path: Path) -> str:
 
 def install_problem() -> str | None:
     """Why TORCS and the robot are not usable as installed (None when they are): TORCS
-    missing, no verified install record, or an installed file missing or not the verified
-    build (its SHA-256 differs from install.json's)."""
+    missing, no verified install record, a robot built from other sources than these (its
+    protocol may differ), or an installed file missing or not the verified build (its
+    SHA-256 differs from install.json's)."""
     if not TORCS_BIN.exists():
         return f"TORCS is not installed ({TORCS_BIN} missing)"
     stamp = read_stamp()
     if stamp is None or stamp.get("verified") is not True:
         return f"the {ROBOT_NAME} robot is not installed/verified ({stamp_path()})"
+    if stamp.get("source_hash") != robot_source_hash():
+        return (f"the installed robot was built from other sources (hash "
+                f"{stamp.get('source_hash')}, these are {robot_source_hash()})")
     files = {"robot": (robot_so(), stamp.get("robot_sha256"))}
     if stamp.get("native_lib"):
         files["native step"] = (Path(stamp["native_lib"]), stamp.get("native_sha256"))

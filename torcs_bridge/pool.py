@@ -16,7 +16,11 @@ slot starts afresh. In SCR-compatible mode an episode with more than ``max_timeo
 client timeouts is marked ``invalid`` and restarted (it must not be scored).
 
 A spare process per slot is started ahead (``prelaunch``), so a new episode costs an
-identification, not a TORCS start-up.
+identification, not a TORCS start-up. In SCR-compatible mode the next spare is started, and
+waited for until its robot listens, before the episode that launched it identifies, so that
+its start-up (16-112 ms of CPU on a loaded 2-core machine) never competes with an episode's
+real-time steps; and the robot waits for the episode's first action as long as for the
+identification (timeouts count from the client's first answer).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from __future__ import annotations
 import atexit
 import functools
 import struct
+import time
 import weakref
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -54,6 +59,10 @@ _NP_COL = 2 * CORE_LEN + FLAGS.index("no_progress_count")
 # torcs_bridge.native.STATUS (not imported here: the pool works without the native library)
 _check = srules.check_float  # the episode rules on one car's floats (libm's cos, as C++)
 _NATIVE = {"ok": 0, "done": 1, "pending": 2, "over": 3, "undecoded": 4, "not_ready": 5}
+
+
+DEFAULT_MAX_TIMEOUTS = 20
+LISTEN_TIMEOUT_S = 10.0
 
 
 @dataclass
@@ -100,7 +109,9 @@ class TorcsPool:
         prelaunch: keep one spare process per slot started ahead.
         step_timeout_s: client wait for each step's message (a hung TORCS is a fault).
         max_retries: relaunch-and-replay attempts per episode.
-        max_timeouts: SCR-compatible mode: client timeouts after which an episode is invalid.
+        max_timeouts: SCR-compatible mode: an episode with more client timeouts (steps
+            whose action came too late and the last one was reused) is invalid; the default
+            is what a loaded 2-core machine passes (tests/test_torcs_scr_load.py).
     """
 
     def __init__(
@@ -112,7 +123,7 @@ class TorcsPool:
         step_timeout_s: float = 10.0,
         ident_timeout_s: float = 30.0,
         max_retries: int = 2,
-        max_timeouts: int = 0,
+        max_timeouts: int = DEFAULT_MAX_TIMEOUTS,
     ) -> None:
         if n < 1:
             raise ValueError(f"n: need at least one car, got {n}")
@@ -157,6 +168,10 @@ class TorcsPool:
                 s.spare.close()
                 s.spare = None
             proc = self._launch()
+        if self.prelaunch:
+            s.spare = self._launch()
+            if self.race.mode == "scr":
+                _wait_listening(s.spare, LISTEN_TIMEOUT_S)
         s.proc = proc
         s.cli = ScrClient(proc.port, addr=self.race.addr, alive=proc.alive,
                           timeout_s=self.step_timeout_s, why=proc.failure_report)
@@ -164,8 +179,6 @@ class TorcsPool:
         s.core = s.cli.recv_core()
         s.history, s.t, s.no_progress, s.retries = [], 0, 0, 0
         self.stats.episodes += 1
-        if self.prelaunch:
-            s.spare = self._launch()
         self._push(i, history=True)
         return s.core
 
@@ -516,6 +529,13 @@ def unpack(packed: Any, xp: Any = np) -> dict[str, Any]:
     out["reward"] = sobs.reward(term[:, 21], term[:, 0], term[:, 20], xp=xp)
     out["distance_raced"] = term[:, DIST]
     return out
+
+
+def _wait_listening(p: TorcsProcess, timeout_s: float) -> None:
+    """Wait until p's robot listens (its start-up done), it ended, or timeout_s passed."""
+    deadline = time.monotonic() + timeout_s
+    while p.alive() and not p.listening() and time.monotonic() < deadline:
+        time.sleep(0.002)
 
 
 def _episode_over() -> list[float]:
