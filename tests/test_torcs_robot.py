@@ -162,11 +162,11 @@ def test_scr_grammar_on_the_robot_counts_only_bad_values():
 
 
 def test_a_client_whose_every_action_is_rejected_is_warned_about():
+    """From its first answer on (no wait for a valid first action that never comes)."""
     proc, cli = _start(mode="scr", step_ms=1)
     try:
         cli.recv_sensors()
-        cli.send(protocol.encode_action(0.0, 0.5, 0.0, 1))  # answered once
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 10  # the robot's first-action wait is 30 s
         while "warning" not in proc.stderr_tail() and time.monotonic() < deadline:
             cli.send(b"(accel 1)(steer 1e999)")
             cli.drain_latest()

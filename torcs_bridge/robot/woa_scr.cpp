@@ -84,7 +84,7 @@ struct Robot {
     int parent_fd = -1;      /* watchdog pipe (WOA_SCR_PARENT_FD), -1 when not given */
     int bind_wait_ms = 0;
     int warn_steps = 50;
-    bool answered = false;   /* the client sent a valid action since identification */
+    bool live = false;       /* scr mode: the client has answered once, deadlines apply */
     long rejected_streak = 0; /* steps in a row whose client datagrams were all rejected */
     long rejected_now = 0;   /* client datagrams rejected while waiting for this step */
     char last_rejected[64] = "";
@@ -317,11 +317,12 @@ void step_without_action()
 }
 
 /* Wait for the client's action (lockstep: until the deadline; scr: a short wait, except
- * for the first action, which may take up to the identification deadline). */
+ * for the first one, which may take up to the identification deadline unless the client
+ * sends something else first). */
 void receive_action()
 {
     char buf[SCR_MAX_DGRAM + 8];
-    int wait_ms = R.lockstep || R.answered ? R.step_ms : std::max(R.step_ms, R.ident_ms);
+    int wait_ms = R.lockstep || R.live ? R.step_ms : std::max(R.step_ms, R.ident_ms);
     double deadline = now_ms() + wait_ms;
     R.rejected_now = 0;
     for (;;) {
@@ -341,6 +342,7 @@ void receive_action()
                 _exit(EXIT_STEP_DEADLINE);
             }
             R.timeouts++;
+            R.live = true;
             step_without_action();
             return; /* scr mode: reuse the last action */
         }
@@ -355,9 +357,13 @@ void receive_action()
         if (trunc || !scr_parse_action(buf, (size_t)n, &R.action)) {
             R.ignored++;
             note_rejected(buf, n);
+            if (!R.live) {  /* the client answers, wrongly: real-time deadlines from now */
+                R.live = true;
+                deadline = std::min(deadline, now_ms() + R.step_ms);
+            }
             continue;
         }
-        R.answered = true;
+        R.live = true;
         R.rejected_streak = 0;
         return;
     }
