@@ -118,3 +118,22 @@ def test_missing_native_library_warns_and_native_mode_names_the_fix(monkeypatch)
     env.close()
     with pytest.raises(RuntimeError, match="torcs_bridge.install"):
         TorcsBatchEnv(1, pool=TorcsPool(1, prelaunch=False), host_call_mode="native")
+
+
+def test_scr_server_refuses_lockstep_races():
+    from torcs_bridge.server import ScrServer
+
+    with pytest.raises(ValueError, match="race.mode: 'lockstep'.*'scr'"):
+        ScrServer(launcher.RaceConfig(mode="lockstep"))
+
+
+def test_lease_fixed_port_names_a_port_leased_by_another_run(tmp_path, monkeypatch):
+    monkeypatch.setenv(launcher.LOCK_DIR_ENV, str(tmp_path))
+    lease = launcher.lease_port()
+    try:
+        with pytest.raises(launcher.TorcsError, match=f"port {lease.port} is leased by another"):
+            launcher.lease_fixed_port(lease.port)
+        with pytest.raises(ValueError, match="port: must lie in 1..65535"):
+            launcher.lease_fixed_port(70000)
+    finally:
+        lease.release()
