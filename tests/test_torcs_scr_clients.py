@@ -44,6 +44,7 @@ def test_snakeoil_style_client_drives_and_resets_on_the_same_port():
         # gym_torcs's reset: a new client (a new socket) on the same port
         second = SnakeoilStyleClient(server.port)
         second.identify(timeout_s=10)
+        assert first.tries == second.tries == 1  # a waiting race answered the first init
         s2 = second.receive()
         assert isinstance(s2, dict) and s2["distRaced"][0] == 0.0
         assert s2["curLapTime"][0] < 0.1 and s2["scrIgnored"][0] == 0

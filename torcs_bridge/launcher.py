@@ -299,10 +299,12 @@ class TorcsProcess:
         port: race on this port, leased by the caller (default: lease a free one).
         bind_wait_ms: how long the robot retries binding a port in use (a spare started
             ahead on the port of a running race).
+        share_port: bind with SO_REUSEPORT and connect to the client once identified, so
+            that several races of one server share the port (torcs_bridge.server).
     """
 
     def __init__(self, cfg: RaceConfig, libdir: Path | None = None, port: int | None = None,
-                 bind_wait_ms: int = 0) -> None:
+                 bind_wait_ms: int = 0, share_port: bool = False) -> None:
         if not paths.TORCS_BIN.exists():
             raise TorcsError(f"{paths.TORCS_BIN} not found: run python -m torcs_bridge.install")
         self.cfg = cfg
@@ -313,6 +315,8 @@ class TorcsProcess:
         self.lease = lease_port(cfg.addr) if port is None else None
         self.port = self.lease.port if self.lease is not None else port
         self.bind_wait_ms = bind_wait_ms
+        self.share_port = share_port
+        self._identified = False
         _clean_once()
         self.scratch = Path(tempfile.mkdtemp(prefix=SCRATCH_PREFIX))
         self._write_files()
@@ -371,6 +375,8 @@ class TorcsProcess:
         if self.cfg.step_ms is not None:
             env["WOA_SCR_STEP_MS"] = str(self.cfg.step_ms)
         env["WOA_SCR_PARENT_FD"] = str(watchdog_fd)
+        if self.share_port:
+            env["WOA_SCR_REUSEPORT"] = "1"
         if self.bind_wait_ms:
             env["WOA_SCR_BIND_WAIT_MS"] = str(self.bind_wait_ms)
         return env
@@ -382,6 +388,20 @@ class TorcsProcess:
     def listening(self) -> bool:
         """True once the robot has bound its port (its "listening" line is in the log)."""
         return b"woa_scr: listening on" in self._stderr_head()
+
+    def wait_listening(self, timeout_s: float = 10.0) -> bool:
+        """Wait until the robot listens (its start-up done), it ended, or timeout_s passed;
+        True when it listens."""
+        deadline = time.monotonic() + timeout_s
+        while self.alive() and not self.listening() and time.monotonic() < deadline:
+            time.sleep(0.002)
+        return self.listening()
+
+    def identified(self) -> bool:
+        """True once a client has identified (the robot's "identified" line is in the log)."""
+        if not self._identified:
+            self._identified = b"woa_scr: identified" in self._stderr_head()
+        return self._identified
 
     def _stderr_head(self, n: int = 4096) -> bytes:
         try:

@@ -28,7 +28,6 @@ from __future__ import annotations
 import atexit
 import functools
 import struct
-import time
 import weakref
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -171,7 +170,7 @@ class TorcsPool:
         if self.prelaunch:
             s.spare = self._launch()
             if self.race.mode == "scr":
-                _wait_listening(s.spare, LISTEN_TIMEOUT_S)
+                s.spare.wait_listening(LISTEN_TIMEOUT_S)
         s.proc = proc
         s.cli = ScrClient(proc.port, addr=self.race.addr, alive=proc.alive,
                           timeout_s=self.step_timeout_s, why=proc.failure_report)
@@ -529,13 +528,6 @@ def unpack(packed: Any, xp: Any = np) -> dict[str, Any]:
     out["reward"] = sobs.reward(term[:, 21], term[:, 0], term[:, 20], xp=xp)
     out["distance_raced"] = term[:, DIST]
     return out
-
-
-def _wait_listening(p: TorcsProcess, timeout_s: float) -> None:
-    """Wait until p's robot listens (its start-up done), it ended, or timeout_s passed."""
-    deadline = time.monotonic() + timeout_s
-    while p.alive() and not p.listening() and time.monotonic() < deadline:
-        time.sleep(0.002)
 
 
 def _episode_over() -> list[float]:

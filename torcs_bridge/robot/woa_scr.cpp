@@ -26,7 +26,12 @@
  *                         when it closes (the launcher died), the process exits with status 6
  *   WOA_SCR_WARN_STEPS    scr mode: warn on stderr when every datagram of the client was
  *                         rejected for this many steps in a row (default 50)
- * On start-up the robot prints "woa_scr: listening on ADDR:PORT" once bound.
+ *   WOA_SCR_REUSEPORT     "1": bind with SO_REUSEPORT and, once identified, connect to the
+ *                         client, so that races of one server share the port: the client's
+ *                         datagrams reach its race, any other sender's the race still waiting
+ *                         for a client (torcs_bridge.server)
+ * The robot prints "woa_scr: listening on ADDR:PORT" once bound and "woa_scr: identified
+ * ADDR:PORT" (the client) once identified.
  * Steps before the race start (simulated time < 0, gear forced to neutral) are driven
  * internally and not sent. meta = 1 marks the car finished: the race ends within ~2 s of
  * simulated time (driven internally, braking). Lockstep mode: rbShutdown then sends
@@ -84,6 +89,7 @@ struct Robot {
     int parent_fd = -1;      /* watchdog pipe (WOA_SCR_PARENT_FD), -1 when not given */
     int bind_wait_ms = 0;
     int warn_steps = 50;
+    bool reuse_port = false;
     bool live = false;       /* scr mode: the client has answered once, deadlines apply */
     long rejected_streak = 0; /* steps in a row whose client datagrams were all rejected */
     long rejected_now = 0;   /* client datagrams rejected while waiting for this step */
@@ -210,6 +216,7 @@ void open_socket()
     R.ident_ms = env_int("WOA_SCR_IDENT_MS", 30000);
     R.bind_wait_ms = env_int("WOA_SCR_BIND_WAIT_MS", 0);
     R.warn_steps = env_int("WOA_SCR_WARN_STEPS", 50);
+    R.reuse_port = env_int("WOA_SCR_REUSEPORT", 0) == 1;
     const char *pfd = getenv("WOA_SCR_PARENT_FD");
     R.parent_fd = pfd && *pfd ? env_int("WOA_SCR_PARENT_FD", -1) : -1;
     R.fd = socket(AF_INET, SOCK_DGRAM, 0);
@@ -219,6 +226,11 @@ void open_socket()
     }
     int rcvbuf = 4 << 20;
     setsockopt(R.fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof(rcvbuf));
+    int one = 1;
+    if (R.reuse_port && setsockopt(R.fd, SOL_SOCKET, SO_REUSEPORT, &one, sizeof(one)) != 0) {
+        perror("woa_scr: SO_REUSEPORT");
+        exit(EXIT_SOCKET);
+    }
     sockaddr_in sa{};
     sa.sin_family = AF_INET;
     sa.sin_port = htons((uint16_t)port);
@@ -244,7 +256,8 @@ ssize_t recv_within(char *buf, size_t cap, double timeout_ms, sockaddr_in *from,
     int rc = poll(pfd, R.parent_fd >= 0 ? 2 : 1, ms);
     if (rc <= 0) return -1;
     if (R.parent_fd >= 0) check_parent(pfd[1].revents);
-    if (!(pfd[0].revents & POLLIN)) return -2;
+    /* POLLERR: a connected socket's pending ICMP error, cleared by the recvfrom below */
+    if (!(pfd[0].revents & (POLLIN | POLLERR))) return -2;
     socklen_t fl = sizeof(*from);
     ssize_t n = recvfrom(R.fd, buf, cap, MSG_TRUNC | MSG_DONTWAIT, (sockaddr *)from, &fl);
     if (n < 0) return -2;
@@ -279,8 +292,14 @@ void wait_identification()
         if (!trunc && n <= SCR_MAX_DGRAM && scr_parse_init(buf, (size_t)n, R.angles)) {
             R.client = from;
             R.identified = true;
+            /* sharing the port: from now on only this client's datagrams come here */
+            if (R.reuse_port && connect(R.fd, (sockaddr *)&from, sizeof(from)) != 0)
+                perror("woa_scr: connect");
             static const char ok[] = "***identified***";
             send_str(ok, sizeof(ok) - 1);
+            char ip[INET_ADDRSTRLEN] = "?";
+            inet_ntop(AF_INET, &from.sin_addr, ip, sizeof(ip));
+            fprintf(stderr, "woa_scr: identified %s:%d\n", ip, ntohs(from.sin_port));
         } else {
             R.ignored++;
         }
