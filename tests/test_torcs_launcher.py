@@ -137,3 +137,20 @@ def test_lease_fixed_port_names_a_port_leased_by_another_run(tmp_path, monkeypat
             launcher.lease_fixed_port(70000)
     finally:
         lease.release()
+
+
+def test_drop_corrupt_builds_removes_only_changed_builds_in_the_cache(monkeypatch, tmp_path):
+    monkeypatch.setenv(paths.CACHE_ENV, str(tmp_path))
+    robot = tmp_path / "build" / "abc" / f"{paths.ROBOT_NAME}.so"
+    lib = tmp_path / "native" / "def" / paths.NATIVE_LIB
+    outside = tmp_path.parent / f"{tmp_path.name}-other" / "x" / paths.NATIVE_LIB
+    for f in (robot, lib, outside):
+        f.parent.mkdir(parents=True)
+        f.write_bytes(b"built")
+    stamp = {"build": str(robot.parent), "robot_sha256": paths.file_sha256(robot),
+             "native_lib": str(lib), "native_sha256": "0" * 64}
+    install.drop_corrupt_builds(stamp)
+    assert robot.exists() and not lib.parent.exists()
+    install.drop_corrupt_builds({"native_lib": str(outside), "native_sha256": "0" * 64})
+    assert outside.exists()  # never outside the cache
+    install.drop_corrupt_builds({})  # an old record without paths: nothing to do

@@ -200,11 +200,17 @@ def build_native(cache: Path) -> Path:
 
 
 def drop_corrupt_builds(stamp: dict) -> None:
-    """Remove cached build outputs that are no longer the files the stamp verified."""
-    checks = [(Path(stamp.get("build", "")) / f"{paths.ROBOT_NAME}.so", stamp.get("robot_sha256")),
-              (Path(stamp.get("native_lib", "")), stamp.get("native_sha256"))]
+    """Remove cached build outputs (their build dirs under the cache) that are no longer the
+    files the stamp verified."""
+    cache = paths.cache_dir().resolve()
+    checks = []
+    if stamp.get("build"):
+        checks.append((Path(stamp["build"]) / f"{paths.ROBOT_NAME}.so", stamp.get("robot_sha256")))
+    if stamp.get("native_lib"):
+        checks.append((Path(stamp["native_lib"]), stamp.get("native_sha256")))
     for path, want in checks:
-        if want and path.is_file() and paths.file_sha256(path) != want:
+        inside = path.resolve().parent.parent.parent == cache  # cache/<kind>/<hash>/<file>
+        if want and inside and path.is_file() and paths.file_sha256(path) != want:
             log(f"{path} is not the verified build: rebuilding it")
             shutil.rmtree(path.parent, ignore_errors=True)
 
