@@ -72,3 +72,85 @@ def test_private_cache_dir_override(monkeypatch, tmp_path):
     assert paths.cache_dir() == tmp_path / "c"
     assert paths.private_libdir() == tmp_path / "c" / "libdir"
     assert not paths.installed()
+
+
+def test_clean_stale_scratch_removes_only_dirs_of_dead_owners(tmp_path):
+    def scratch(name: str, owner: str | None) -> object:
+        d = tmp_path / f"{launcher.SCRATCH_PREFIX}{name}"
+        d.mkdir()
+        if owner is not None:
+            (d / launcher.OWNER_FILE).write_text(owner)
+        return d
+
+    dead = scratch("dead", "999999999 12345")  # no such pid
+    reused = scratch("reused", f"{os.getpid()} 1")  # our pid, another start time
+    mine = scratch("mine", launcher.process_tag(os.getpid()))
+    legacy = scratch("legacy", None)
+    running = scratch("running", "999999999 12345")
+    (running / launcher.TORCS_FILE).write_text(launcher.process_tag(os.getpid()))
+    removed = launcher.clean_stale_scratch(tmp_path)
+    assert sorted(removed) == sorted([dead, reused])
+    assert mine.is_dir() and legacy.is_dir() and running.is_dir()
+    assert not dead.exists() and not reused.exists()
+
+
+def test_non_loopback_addr_needs_the_flag():
+    with pytest.raises(ValueError, match="allow_remote"):
+        launcher.RaceConfig(addr="0.0.0.0")
+    with pytest.raises(ValueError, match="not an IPv4 address"):
+        launcher.RaceConfig(addr="localhost")
+    assert launcher.RaceConfig(addr="0.0.0.0", allow_remote=True).addr == "0.0.0.0"
+    assert launcher.RaceConfig(addr="127.0.0.2").addr == "127.0.0.2"
+
+
+def test_missing_native_library_warns_and_native_mode_names_the_fix(monkeypatch):
+    from torcs_bridge import host_call, native
+    from torcs_bridge.batch_env import TorcsBatchEnv
+    from torcs_bridge.pool import TorcsPool
+
+    monkeypatch.setattr(native, "_lib", None)
+    monkeypatch.setattr(native, "_load_error", None)
+    monkeypatch.setattr(paths, "native_lib", lambda: None)
+    monkeypatch.delenv(host_call.MODE_ENV, raising=False)
+    with pytest.warns(RuntimeWarning, match="native TORCS step is not used .*install"):
+        env = TorcsBatchEnv(1, pool=TorcsPool(1, prelaunch=False))
+    assert env.host_call_mode in host_call.MODES
+    env.close()
+    with pytest.raises(RuntimeError, match="torcs_bridge.install"):
+        TorcsBatchEnv(1, pool=TorcsPool(1, prelaunch=False), host_call_mode="native")
+
+
+def test_scr_server_refuses_lockstep_races():
+    from torcs_bridge.server import ScrServer
+
+    with pytest.raises(ValueError, match="race.mode: 'lockstep'.*'scr'"):
+        ScrServer(launcher.RaceConfig(mode="lockstep"))
+
+
+def test_lease_fixed_port_names_a_port_leased_by_another_run(tmp_path, monkeypatch):
+    monkeypatch.setenv(launcher.LOCK_DIR_ENV, str(tmp_path))
+    lease = launcher.lease_port()
+    try:
+        with pytest.raises(launcher.TorcsError, match=f"port {lease.port} is leased by another"):
+            launcher.lease_fixed_port(lease.port)
+        with pytest.raises(ValueError, match="port: must lie in 1..65535"):
+            launcher.lease_fixed_port(70000)
+    finally:
+        lease.release()
+
+
+def test_drop_corrupt_builds_removes_only_changed_builds_in_the_cache(monkeypatch, tmp_path):
+    monkeypatch.setenv(paths.CACHE_ENV, str(tmp_path))
+    robot = tmp_path / "build" / "abc" / f"{paths.ROBOT_NAME}.so"
+    lib = tmp_path / "native" / "def" / paths.NATIVE_LIB
+    outside = tmp_path.parent / f"{tmp_path.name}-other" / "x" / paths.NATIVE_LIB
+    for f in (robot, lib, outside):
+        f.parent.mkdir(parents=True)
+        f.write_bytes(b"built")
+    stamp = {"build": str(robot.parent), "robot_sha256": paths.file_sha256(robot),
+             "native_lib": str(lib), "native_sha256": "0" * 64}
+    install.drop_corrupt_builds(stamp)
+    assert robot.exists() and not lib.parent.exists()
+    install.drop_corrupt_builds({"native_lib": str(outside), "native_sha256": "0" * 64})
+    assert outside.exists()  # never outside the cache
+    install.drop_corrupt_builds({})  # an old record without paths: nothing to do

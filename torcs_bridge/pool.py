@@ -16,7 +16,11 @@ slot starts afresh. In SCR-compatible mode an episode with more than ``max_timeo
 client timeouts is marked ``invalid`` and restarted (it must not be scored).
 
 A spare process per slot is started ahead (``prelaunch``), so a new episode costs an
-identification, not a TORCS start-up.
+identification, not a TORCS start-up. In SCR-compatible mode the next spare is started, and
+waited for until its robot listens, before the episode that launched it identifies, so that
+its start-up (16-112 ms of CPU on a loaded 2-core machine) never competes with an episode's
+real-time steps; and the robot waits for the episode's first action as long as for the
+identification (timeouts count from the client's first answer).
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from sim_track import rules as srules
 from sim_track.rules import EpisodeRules
 from torcs_bridge import client, paths, protocol, scripted
 from torcs_bridge.client import EpisodeOver, ScrClient, TorcsDied, TorcsTimeout
-from torcs_bridge.launcher import RaceConfig, Reaper, TorcsError, TorcsProcess
+from torcs_bridge.launcher import RaceConfig, Reaper, TorcsError, TorcsProcess, clean_stale_scratch
 
 DIST = protocol.CORE_DIST
 TIMEOUTS = protocol.CORE_TIMEOUTS
@@ -54,6 +58,10 @@ _NP_COL = 2 * CORE_LEN + FLAGS.index("no_progress_count")
 # torcs_bridge.native.STATUS (not imported here: the pool works without the native library)
 _check = srules.check_float  # the episode rules on one car's floats (libm's cos, as C++)
 _NATIVE = {"ok": 0, "done": 1, "pending": 2, "over": 3, "undecoded": 4, "not_ready": 5}
+
+
+DEFAULT_MAX_TIMEOUTS = 20
+LISTEN_TIMEOUT_S = 10.0
 
 
 @dataclass
@@ -101,7 +109,9 @@ class TorcsPool:
         prelaunch: keep one spare process per slot started ahead.
         step_timeout_s: client wait for each step's message (a hung TORCS is a fault).
         max_retries: relaunch-and-replay attempts per episode.
-        max_timeouts: SCR-compatible mode: client timeouts after which an episode is invalid.
+        max_timeouts: SCR-compatible mode: an episode with more client timeouts (steps
+            whose action came too late and the last one was reused) is invalid; the default
+            is what a loaded 2-core machine passes (tests/test_torcs_scr_load.py).
         gear_down_margin_kmh: the gearbox's hysteresis (``sim_track.gearbox``; 0: none, the
             gym_torcs rule).
     """
@@ -115,7 +125,7 @@ class TorcsPool:
         step_timeout_s: float = 10.0,
         ident_timeout_s: float = 30.0,
         max_retries: int = 2,
-        max_timeouts: int = 0,
+        max_timeouts: int = DEFAULT_MAX_TIMEOUTS,
         gear_down_margin_kmh: float = 0.0,
     ) -> None:
         if n < 1:
@@ -131,6 +141,7 @@ class TorcsPool:
         self.max_retries = max_retries
         self.max_timeouts = max_timeouts
         self.gear_margin = float(gear_down_margin_kmh)
+        clean_stale_scratch()  # of drivers that died before they could
         self.slots = [Slot() for _ in range(n)]
         self.reaper = Reaper()
         self.stats = PoolStats()
@@ -161,15 +172,17 @@ class TorcsPool:
                 s.spare.close()
                 s.spare = None
             proc = self._launch()
+        if self.prelaunch:
+            s.spare = self._launch()
+            if self.race.mode == "scr":
+                s.spare.wait_listening(LISTEN_TIMEOUT_S)
         s.proc = proc
         s.cli = ScrClient(proc.port, addr=self.race.addr, alive=proc.alive,
-                          timeout_s=self.step_timeout_s)
+                          timeout_s=self.step_timeout_s, why=proc.failure_report)
         s.cli.identify(self.scr_angles, timeout_s=self.ident_timeout_s)
         s.core = s.cli.recv_core()
         s.history, s.t, s.no_progress, s.gear, s.retries = [], 0, 0, 1, 0
         self.stats.episodes += 1
-        if self.prelaunch:
-            s.spare = self._launch()
         self._push(i, history=True)
         return s.core
 
