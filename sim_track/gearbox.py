@@ -5,14 +5,18 @@ above each of ``GEAR_UP_KMH`` (speedX, km/h). The TORCS backend sends this gear 
 action (``torcs_bridge.pool``, ``torcs_bridge.native``: the thresholds are passed to the C++
 step from here); the JAX car (``sim_track.car``) picks its gear with the same function.
 
-By default the rule has no hysteresis (``down_margin_kmh`` adds some). Under full throttle TORCS's car1-trb1 needs about 0.15 s per
-shift (its ``shift time``) without drive, loses about 0.7 km/h meanwhile and, near 140 km/h,
-falls back below the 4-5 threshold before it can accelerate through it: the gearbox hunts
-between 4th and 5th and the car stays at about 140 km/h (measured, see
-``benchmarks/sim_vs_torcs.py``). TORCS takes no new gear request until the clutch of the last
-shift is released (simuv2 ``SimGearboxUpdate``); the JAX car models both the shift time and
-that wait (``sim_track.car._shift``). Without the wait, a car at part throttle that crosses a
-threshold shifts back at once and can stay there for tens of seconds.
+By default the rule has no hysteresis (``down_margin_kmh`` adds some). Under full throttle
+TORCS's car1-trb1 needs about 0.15 s per shift (its ``shift time``) without drive, loses
+about 0.7 km/h meanwhile and, near 140 km/h, falls back below the 4-5 threshold before it
+can accelerate through it: the gearbox hunts between 4th and 5th and the car stays at about
+140 km/h (measured, see ``benchmarks/sim_vs_torcs.py``). TORCS takes no new gear request
+until the clutch of the last shift is released (simuv2 ``SimGearboxUpdate``); the JAX car
+models both the shift time and that wait (``sim_track.car._shift``). Without the wait, a car
+at part throttle that crosses a threshold shifts back at once and can stay there for tens of
+seconds. With a small brake held (trained actors hold about 2 %) the car hunts at 50 or
+80 km/h as well, in both backends, for as long as the pedals stay; 3 km/h of hysteresis
+removes these knife edges (``benchmarks.sim_vs_torcs``: the launch trace within 3 % of
+TORCS's with it in both backends, 14 % without).
 """
 
 from __future__ import annotations
