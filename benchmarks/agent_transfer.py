@@ -50,17 +50,19 @@ def write_results(out: Path, payload: dict, title: str, table: str) -> None:
 
 def drive(path: Path, max_steps: int, env_kw: dict | None = None) -> list[dict]:
     """Every whale of one agent file on both tracks and both backends (``env_kw``: car
-    options of both backends, e.g. the gearbox's hysteresis)."""
+    options of both backends, e.g. the gearbox's hysteresis; None: those the file records
+    of its training)."""
     from ddpg_jax.checkpoint import load_agent
 
     ag = load_agent(path)
+    env_kw = ag.env_options() if env_kw is None else env_kw
     rows: list[dict] = []
     res = {(b, t): (greedy if b == "jaxsim" else torcs_greedy)(ag.actor, ag.config, t,
                                                                  env_kw or {}, max_steps)
            for b in ("jaxsim", "torcs") for t in TRACKS}
     n = len(res[("jaxsim", "aalborg")]["distance_m"])
     for i in range(n):
-        row: dict = {"file": path.name, "whale": i, "max_steps": max_steps}
+        row: dict = {"file": path.name, "whale": i, "max_steps": max_steps, "env": env_kw}
         for (b, t), r in res.items():
             key = f"{b}_{t.replace('-1', '')}"
             row[f"{key}_distance_m"] = round(float(r["distance_m"][i]), 1)
@@ -98,17 +100,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="the first file, 2,000 steps")
     ap.add_argument("--max-steps", type=int, default=None, help="greedy episode cap "
                     "(default 10,000; --quick 2,000)")
-    ap.add_argument("--gear-down-margin", type=float, default=0.0, metavar="KMH",
-                    help="the gearbox's hysteresis in both backends (default 0: gym_torcs' "
-                    "rule); drive agents with the gearbox they trained with")
+    ap.add_argument("--gear-down-margin", type=float, default=None, metavar="KMH",
+                    help="the gearbox's hysteresis in both backends (0: gym_torcs' rule); "
+                    "default: what each agent file records of its training (files from "
+                    "before 2026-12-22 record nothing: 0)")
     ap.add_argument("--out", default=str(RESULTS / "agent_transfer.json"))
     args = ap.parse_args(argv)
     files, max_steps = agent_files(args.agents, args.quick, args.max_steps)
     t0 = time.perf_counter()
-    env_kw = car_options(args)
+    env_kw = None if args.gear_down_margin is None else car_options(args)
     rows = [r for f in files for r in drive(f, max_steps, env_kw)]
     write_results(Path(args.out), {
-        "benchmark": "agent_transfer", "quick": args.quick, "env": env_kw, "agents": rows,
+        "benchmark": "agent_transfer", "quick": args.quick, "agents": rows,
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
         "wall_s": round(time.perf_counter() - t0, 1)},
         "Saved agents, greedy, on both backends", markdown(rows))

@@ -518,7 +518,7 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
 
             out = Path(args.out)
             save_agent(out.with_name(f"{out.stem}_{name}_{b}.agent.msgpack"),
-                       agent_from_state(st, cfg))
+                       agent_from_state(st, cfg, env=car_kw))
     if args.torcs_validate:
         for track, key in (("aalborg", "torcs_aalborg"), ("alpine-1", "torcs_alpine")):
             ev = torcs_greedy(st.learner.actor, cfg, track, env_kw)

@@ -48,35 +48,47 @@ def load_state(path: str | os.PathLike, template: TrainState) -> TrainState:
 
 @struct.dataclass
 class Agent:
-    """Trained networks and hyperparameters of N agents (leading axis), with their config."""
+    """Trained networks and hyperparameters of N agents (leading axis), with their config
+    and the env options they were trained with (``env``: sorted (name, value) pairs of
+    plain JSON values, e.g. the gearbox's hysteresis; drive them with the same)."""
 
     actor: Params
     critic: Params
     hp: HParams
     config: DDPGConfig = struct.field(pytree_node=False)
+    env: tuple[tuple[str, Any], ...] = struct.field(pytree_node=False, default=())
+
+    def env_options(self) -> dict[str, Any]:
+        """The env options the agents were trained with, as keyword arguments."""
+        return dict(self.env)
 
     def take(self, i: int) -> Agent:
         """Agent i alone (keeps the leading axis of size 1)."""
         sl = lambda x: x[i:i + 1]  # noqa: E731
         tm = jax.tree_util.tree_map
-        return Agent(tm(sl, self.actor), tm(sl, self.critic), self.hp.take(i), self.config)
+        return Agent(tm(sl, self.actor), tm(sl, self.critic), self.hp.take(i), self.config,
+                     self.env)
 
 
-def agent_from_state(state: TrainState, config: DDPGConfig) -> Agent:
-    """The trained (main) networks and hyperparameters of every whale in a TrainState."""
-    return Agent(state.learner.actor, state.learner.critic, state.hp, config)
+def agent_from_state(state: TrainState, config: DDPGConfig,
+                     env: dict[str, Any] | None = None) -> Agent:
+    """The trained (main) networks and hyperparameters of every whale in a TrainState;
+    ``env``: the env options of the training (recorded with the agents)."""
+    return Agent(state.learner.actor, state.learner.critic, state.hp, config,
+                 tuple(sorted((env or {}).items())))
 
 
 def agent_to_bytes(agent: Agent) -> bytes:
-    """Serialise an agent: parameters, hyperparameters and config (msgpack)."""
+    """Serialise an agent: parameters, hyperparameters, config and env options (msgpack)."""
     tree = {"format": AGENT_FORMAT,
             "actor": jax.device_get(agent.actor), "critic": jax.device_get(agent.critic),
-            "hparams": agent.hp.as_dict(), "config": json.dumps(agent.config.to_dict())}
+            "hparams": agent.hp.as_dict(), "config": json.dumps(agent.config.to_dict()),
+            "env": json.dumps(agent.env_options())}
     return serialization.msgpack_serialize(serialization.to_state_dict(tree))
 
 
 def agent_from_bytes(data: bytes) -> Agent:
-    """Inverse of agent_to_bytes."""
+    """Inverse of agent_to_bytes (files written before env options existed: none)."""
     tree = serialization.msgpack_restore(data)
     if tree.get("format") != AGENT_FORMAT:
         raise ValueError(f"not a ddpg_jax agent file (format={tree.get('format')!r}, "
@@ -84,8 +96,9 @@ def agent_from_bytes(data: bytes) -> Agent:
     as_np = lambda t: jax.tree_util.tree_map(np.asarray, t)  # noqa: E731
     h = tree["hparams"]
     hp = HParams.create(h["actor_lr"], h["critic_lr"], h["gamma"], h["tau"], h["batch_size"])
+    env = json.loads(tree.get("env", "{}"))
     return Agent(as_np(tree["actor"]), as_np(tree["critic"]), hp,
-                 DDPGConfig.from_dict(json.loads(tree["config"])))
+                 DDPGConfig.from_dict(json.loads(tree["config"])), tuple(sorted(env.items())))
 
 
 def save_agent(path: str | os.PathLike, agent: Agent) -> None:

@@ -32,3 +32,14 @@ def test_a_saved_agent_drives_in_both_backends(tmp_path):
 def test_missing_agent_file_is_named(tmp_path):
     with pytest.raises(SystemExit, match="agent file not found: .*nope"):
         agent_transfer.main([str(tmp_path / "nope.agent.msgpack")])
+
+
+def test_agents_are_driven_with_the_gearbox_they_trained_with(tmp_path):
+    hyst = learning.RESULTS / "agents" / "learning_gear3_sfpb_ref_rules_buf300k_300k.agent.msgpack"
+    out = tmp_path / "g.json"
+    assert agent_transfer.main([str(hyst), "--max-steps", "100", "--out", str(out)]) == 0
+    assert [r["env"] for r in json.loads(out.read_text())["agents"]] == \
+        [{"gear_down_margin_kmh": 3.0}] * 3
+    assert agent_transfer.main([str(hyst), "--max-steps", "100", "--gear-down-margin", "0",
+                                "--out", str(out)]) == 0
+    assert [r["env"] for r in json.loads(out.read_text())["agents"]] == [{}] * 3

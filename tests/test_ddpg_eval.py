@@ -56,6 +56,14 @@ def test_saved_agent_evaluates_identically(tmp_path):
     e3 = evaluate(jax.random.split(jax.random.PRNGKey(5), 2)[1:], env, params, one.actor,
                   cfg, 15)
     np.testing.assert_allclose(e3["episode_reward"][0], e1["episode_reward"][1], rtol=1e-5)
+    assert loaded.env == () and loaded.env_options() == {}  # none given: none recorded
     (tmp_path / "bad.msgpack").write_bytes(ck.state_to_bytes(st))
     with pytest.raises(ValueError, match="agent"):
         ck.load_agent(tmp_path / "bad.msgpack")
+    # the env options of the training travel with the agents
+    ck.save_agent(tmp_path / "env.msgpack",
+                  ck.agent_from_state(st, cfg, env={"rules": "reference",
+                                                    "gear_down_margin_kmh": 3.0}))
+    env = ck.load_agent(tmp_path / "env.msgpack")
+    assert env.env_options() == {"rules": "reference", "gear_down_margin_kmh": 3.0}
+    assert env.take(0).env == env.env

@@ -121,6 +121,7 @@ def test_known_answers(full_run):
     agents = load_agent(d / "final" / "agents.agent.msgpack")  # optimised, then reference
     assert agents.hp.batch_size.tolist() == [best["batch_size"], 64]
     assert agents.config.actor_hidden == (8,)
+    assert agents.env_options() == {}  # the default gearbox: nothing to record
     assert not list(d.glob("evals/*/state.msgpack"))  # finished trainings drop their state
 
 

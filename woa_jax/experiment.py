@@ -552,7 +552,10 @@ class Experiment:
 
         final = self.run_dir / "final"
         atomic_write_bytes(final / "actors.msgpack", serialization.to_bytes(state.learner.actor))
-        atomic_write_bytes(final / AGENTS_FILE, agent_to_bytes(agent_from_state(state, config)))
+        m = self.cfg.gear_down_margin_kmh
+        env = {"gear_down_margin_kmh": m} if m else {}
+        atomic_write_bytes(final / AGENTS_FILE,
+                           agent_to_bytes(agent_from_state(state, config, env)))
         (final / "state.msgpack").unlink()
 
     # ---- stage 4: everything together ---------------------------------------------------
