@@ -168,19 +168,17 @@ def test_native_step_sends_the_hysteresis_gear_as_the_python_step(fake):
     pool.gear_margin = 3.0
     pool.use_native()
     pool._configure_native()
-    twin = TorcsPool(1, prelaunch=False, gear_down_margin_kmh=3.0)
     step = _stepper(benv)
     st = TorcsState(jnp.zeros(1, jnp.int32), jnp.zeros(1, jnp.int32), jnp.zeros(1))
     a = jnp.array([[0.0, 1.0, 0.0]], jnp.float32)
-    sent, python = [], []
+    sent, python, gear, speed = [], [], 1, 10.0  # the fixture's first message: 10 km/h
     for k, v in enumerate((51.0, 49.0, 48.0, 46.0, 10.0)):
         server.sendto(_message(v, 2.0 + k), pool.slots[0].cli.sock.getsockname())
         _, st, *_ = jax.device_get(step(st, a))
         sent.append(server.recvfrom(65536)[0])
-        ts = twin.slots[0]
-        ts.gear = scripted.gear_for(ts.core[21] if ts.core else 10.0, ts.gear, 3.0)
-        python.append(protocol.encode_action(0.0, 1.0, 0.0, ts.gear))
-        ts.core = protocol.decode_core(_message(v, 2.0 + k))
+        gear = scripted.gear_for(speed, gear, 3.0)  # what the Python step sends
+        python.append(protocol.encode_action(0.0, 1.0, 0.0, gear))
+        speed = v
     gears = [int(m.split(b"(gear ")[1].split(b")")[0]) for m in sent]
     # the gear of step k is chosen from the speed before it (10, 51, 49, 48, 46 km/h)
     assert gears == [1, 2, 2, 2, 1]

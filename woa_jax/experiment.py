@@ -109,6 +109,13 @@ def track_lengths(cfg: ExperimentConfig) -> dict[str, float]:
     return out
 
 
+def car_options(cfg: ExperimentConfig) -> dict[str, Any]:
+    """The env factories' car keywords of `cfg` (none at the defaults): every env of a run
+    gets them, and the saved agents record them."""
+    m = cfg.gear_down_margin_kmh
+    return {"gear_down_margin_kmh": m} if m else {}
+
+
 def env_rules(cfg: ExperimentConfig) -> dict[str, Any]:
     """The env factories' episode-rule arguments of `cfg` (sim_track.rules)."""
     out: dict[str, Any] = {"rules": cfg.episode_rules}
@@ -223,8 +230,7 @@ class Engine:
             from sim_track.env import flying_starts
 
             extra = flying_starts(self.cfg.start_speed_kmh)
-        if self.cfg.gear_down_margin_kmh:  # the car's gearbox: the same for every purpose
-            extra["gear_down_margin_kmh"] = self.cfg.gear_down_margin_kmh
+        extra.update(car_options(self.cfg))  # the car's gearbox: the same for every purpose
         # the drive keeps the paper's rules: a lap counts only if the car never left the road
         if purpose != "drive" and (self.cfg.episode_rules != "paper"
                                    or self.cfg.no_progress_steps >= 0):
@@ -552,10 +558,8 @@ class Experiment:
 
         final = self.run_dir / "final"
         atomic_write_bytes(final / "actors.msgpack", serialization.to_bytes(state.learner.actor))
-        m = self.cfg.gear_down_margin_kmh
-        env = {"gear_down_margin_kmh": m} if m else {}
-        atomic_write_bytes(final / AGENTS_FILE,
-                           agent_to_bytes(agent_from_state(state, config, env)))
+        atomic_write_bytes(final / AGENTS_FILE, agent_to_bytes(
+            agent_from_state(state, config, car_options(self.cfg))))
         (final / "state.msgpack").unlink()
 
     # ---- stage 4: everything together ---------------------------------------------------
