@@ -216,6 +216,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--gear-down-margin", type=float, default=0.0, metavar="KMH",
                     help="the gearbox's hysteresis in both backends (sim_track.gearbox): shift "
                     "down only this far below a threshold (default 0: gym_torcs' rule)")
+    ap.add_argument("--tyre-slip", action="store_true",
+                    help="the JAX car with its tyre slip (yaw lag, front-tyre scrub, brake lock: "
+                    "sim_track.car.with_tyre_slip; a weaving steer costs speed, as in TORCS)")
     ap.add_argument("--buffer", type=int, default=100_000, metavar="N",
                     help="replay capacity per whale (default 100,000, the paper's)")
     ap.add_argument("--starts", type=int, default=0, metavar="K",
@@ -248,9 +251,18 @@ def nets(arg: str) -> tuple[tuple[int, ...], tuple[int, int]]:
 
 
 def car_options(args: Any) -> dict:
-    """The env keywords of the car options given (both backends take them)."""
+    """The env keywords of the car options given: the gearbox's hysteresis (both backends)
+    and the JAX car's tyre slip (``torcs_options`` drops it for TORCS)."""
     m = getattr(args, "gear_down_margin", 0.0)
-    return {"gear_down_margin_kmh": m} if m else {}
+    return ({"gear_down_margin_kmh": m} if m else {}) | (
+        {"tyre_slip": True} if getattr(args, "tyre_slip", False) else {})
+
+
+def torcs_options(env_kw: dict) -> dict:
+    """``env_kw`` without the JAX car's own options (``sim_track.env.JAX_CAR_OPTIONS``)."""
+    from sim_track.env import JAX_CAR_OPTIONS
+
+    return {k: v for k, v in env_kw.items() if k not in JAX_CAR_OPTIONS}
 
 
 def greedy(actors: Any, cfg: Any, track: str, env_kw: dict, max_steps: int = 10_000,
@@ -374,7 +386,7 @@ def torcs_greedy(actors: Any, cfg: Any, track: str, env_kw: dict,
 
     n = int(jax.tree_util.tree_leaves(actors)[0].shape[0])
     benv, params = torcs_bridge.make_batch_env(track=track, max_steps=max_steps, n=n,
-                                               purpose="validate", **env_kw)
+                                               purpose="validate", **torcs_options(env_kw))
     out = evaluate(jax.random.key(0), benv, params, actors, cfg, n_episodes=1)
     d = np.asarray(out["episode_distance"][:, 0], float)
     return {"distance_m": d, "reward": np.asarray(out["episode_reward"][:, 0], float),
@@ -445,7 +457,7 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
         import torcs_bridge
 
         benv, params = torcs_bridge.make_batch_env(track="aalborg", max_steps=cap, n=n,
-                                                   purpose="train", **env_kw)
+                                                   purpose="train", **torcs_options(env_kw))
     else:
         env = SimTrackEnv()
         benv = vmap_env(env)

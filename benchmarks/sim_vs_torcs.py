@@ -52,6 +52,18 @@ RESULTS = Path(__file__).parent / "results" / "sim_vs_torcs.json"
 STRAIGHT = "e-track-2"
 DT = 0.02
 SHIFT_RPM = 8500.0  # SCR units (rad/s x 10): TORCS's way up to 200 km/h
+# --tyre-slip: every JAX car of the run with sim_track.car.with_tyre_slip (set by main)
+SCRUB = {"on": False}
+
+
+def jax_car(**overrides: float) -> car_lib.CarParams:
+    """The run's JAX car: car1-trb1's constants, with the tyre slip under --tyre-slip."""
+    return car_lib.with_tyre_slip(car_lib.default_car(**overrides), SCRUB["on"])
+
+
+def jax_env_kw() -> dict[str, Any]:
+    """SimTrackEnv.default_params keywords of the run's JAX car."""
+    return {"tyre_slip": True} if SCRUB["on"] else {}
 
 
 # ---- real TORCS ----------------------------------------------------------------------------
@@ -122,7 +134,7 @@ def jax_straight(u0_kmh: float, accel: float, brake: float, n: int, neutral: boo
     """Speed (km/h), distance, rpm, gear every DT under constant pedals; ``neutral``: the
     engine never drives (a shift held open: what the car does between two gears)."""
     acts = jnp.tile(jnp.asarray([0.0, accel, brake], jnp.float32), (n, 1))
-    car = car_lib.default_car() if car is None else car
+    car = jax_car() if car is None else car
     v, x, rpm, g = _jax_straight(car, jnp.float32(u0_kmh / 3.6), acts,
                                  jnp.float32(1e9 if neutral else 0.0))
     return {"t": DT * np.arange(1, n + 1), "v": np.asarray(v), "dist": np.asarray(x),
@@ -222,7 +234,7 @@ def straight_line(quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
 def rpm_in_gears(quick: bool) -> list[dict[str, Any]]:
     """Hold a speed in each gear (P control on the throttle): engine rpm (SCR units)."""
     out = []
-    car = car_lib.default_car()
+    car = jax_car()
     for tgt in (30.0, 65.0, 95.0, 125.0, 155.0, 185.0):
         g_tgt = gearbox.gear_for_float(tgt)
 
@@ -253,7 +265,7 @@ def scripted_laps(quick: bool) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     step = jax.jit(env.step)
     for track in ("aalborg", "alpine-1"):
         params = env.default_params(track, rules="reference", max_steps=20_000,
-                                    no_progress_steps=0)
+                                    no_progress_steps=0, **jax_env_kw())
         length = lap_length(params)
         n_max = int(400.0 / DT)
         obs, st = env.reset(jax.random.key(0), params)
@@ -310,6 +322,9 @@ AGENT_WHALE = 2
 # 3); whale 1, the first of its whales to lap Aalborg on the JAX car, driven with it
 HYST_AGENT = AGENT.with_name("learning_gear3_sfpb_ref_rules_buf300k_300k.agent.msgpack")
 HYST_AGENT_WHALE = 1
+# the same with the JAX car's tyre slip too (--tyre-slip); whale 1, the first to lap Aalborg
+SLIP_AGENT = AGENT.with_name("learning_slip3_sfpb_ref_rules_buf300k_300k.agent.msgpack")
+SLIP_AGENT_WHALE = 1
 
 
 def agent_closed_loop(quick: bool, agent_path: Path = AGENT, whale: int = AGENT_WHALE
@@ -326,7 +341,7 @@ def agent_closed_loop(quick: bool, agent_path: Path = AGENT, whale: int = AGENT_
     act = jax.jit(lambda o: actor_apply(actor, o, ag.config))
     n = 1500 if quick else 3000
     env = SimTrackEnv()
-    params = env.default_params("alpine-1", max_steps=n)
+    params = env.default_params("alpine-1", max_steps=n, **jax_env_kw())
     step = jax.jit(env.step)
     obs, st = env.reset(jax.random.key(0), params)
     jv = []
@@ -370,7 +385,7 @@ def transfer_ratio_metric(name: str, torcs_m: float, jax_m: float) -> dict[str, 
 
 
 def agent_transfer(quick: bool, agent_path: Path = AGENT, whale: int = AGENT_WHALE,
-                   margin: float = 0.0) -> list[dict[str, Any]]:
+                   margin: float = 0.0, slip: bool = False) -> list[dict[str, Any]]:
     """The trained agent's greedy episode from the start line of each track in both backends
     (the paper's rules; up to 10,000 steps, --quick 2,000), as benchmarks.agent_transfer
     drives it, with ``margin`` km/h of gearbox hysteresis in both: TORCS's distance against
@@ -378,8 +393,11 @@ def agent_transfer(quick: bool, agent_path: Path = AGENT, whale: int = AGENT_WHA
     from benchmarks.agent_transfer import drive
 
     n = 2_000 if quick else 10_000
-    row = drive(agent_path, n, {"gear_down_margin_kmh": margin} if margin else {})[whale]
+    kw = ({"gear_down_margin_kmh": margin} if margin else {}) | (
+        {"tyre_slip": True} if slip else jax_env_kw())
+    row = drive(agent_path, n, kw)[whale]
     tag = f", both gearboxes with {margin:g} km/h of hysteresis" if margin else ""
+    tag += ", trained and driven on the JAX car with tyre slip" if slip else ""
     return [transfer_ratio_metric(
         f"trained agent, {name}, greedy from the line ({n:,} steps at most){tag}: distance",
         row[f"torcs_{key}_distance_m"], row[f"jaxsim_{key}_distance_m"])
@@ -451,7 +469,7 @@ def cornering(quick: bool, understeer_grid: list[float] | None = None
     speeds = [50.0, 60.0, 65.0, 70.0] if quick else [40.0, 45.0, 50.0, 55.0, 60.0, 62.5,
                                                       65.0, 67.5, 70.0, 72.5, 75.0]
     params = SimTrackEnv().default_params("aalborg", rules="reference", max_steps=20_000,
-                                          no_progress_steps=0)
+                                          no_progress_steps=0, **jax_env_kw())
     table, rms, traces = [], [], {}
     grid_rms: dict[float, list[float]] = {k: [] for k in understeer_grid or []}
     for v in speeds:
@@ -518,7 +536,15 @@ def plots(traces: dict[str, Any], folder: Path) -> list[str]:
         ax.set(title=key, xlabel="t (s)", ylabel="speedX (km/h)")
         ax.set_xlim(0, max(tt[-1] if key != "brake200" else 3.0, 1.0))
         ax.legend()
-    axes.flat[-1].axis("off")
+    ax = axes.flat[-1]
+    tt, tv, jt, jv_default, jv_scrub = traces["weave"]
+    ax.plot(tt, tv, label="TORCS car1-trb1")
+    ax.plot(jt, jv_default, "--", label="JAX car")
+    ax.plot(jt, jv_scrub, ":", label="JAX car with tyre slip")
+    amp, half = WAVES[-1]
+    ax.set(title=f"weaving (steer +/-{amp:g} every {half} steps)", xlabel="t (s)",
+           ylabel="speedX (km/h)")
+    ax.legend()
     fig.tight_layout()
     fig.savefig(folder / "sim_vs_torcs_speed.png", dpi=90)
     plt.close(fig)
@@ -593,7 +619,7 @@ def gearbox_hysteresis(quick: bool, margin: float = HYSTERESIS_KMH) -> list[dict
     with it the traces measure the cars."""
     out = []
     n = 700
-    car = car_lib.default_car(gear_down_margin_kmh=margin)
+    car = jax_car(gear_down_margin_kmh=margin)
     for accel, brake in ((1.0, 0.0), (1.0, 0.021)):
         gear = _hysteresis_gear(margin)
         rec = torcs_run(STRAIGHT, lambda s, k, a=accel, b=brake, g=gear: (_axis(s), a, b, g(s)),
@@ -606,6 +632,51 @@ def gearbox_hysteresis(quick: bool, margin: float = HYSTERESIS_KMH) -> list[dict
         out.append(trace_metric(f"{what}, both gearboxes with {margin:g} km/h of hysteresis",
                                 ts, tv, tt, j["v"], j["t"]))
     return out
+
+
+WAVES = ((0.3, 5), (0.6, 5), (1.0, 3), (1.0, 10))  # steer amplitude, half period in steps
+WEAVE_ACCEL, WEAVE_S = 0.9, 11.5
+
+
+def _jax_steered(car, steer: np.ndarray, accel: float) -> np.ndarray:
+    """The JAX car's speed (km/h) every DT under a given steer sequence from the grid."""
+    n = len(steer)
+    acts = jnp.asarray(np.stack([steer, np.full(n, accel), np.zeros(n)], 1), jnp.float32)
+    return np.asarray(_jax_straight(car, jnp.float32(0.0), acts, jnp.float32(0.0))[0])
+
+
+def weaving(quick: bool, margin: float = HYSTERESIS_KMH
+            ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """A weaving steer: accel 0.9 from the grid with a steer square wave (``WAVES``) on top of
+    TORCS's steering to the axis, the JAX car given TORCS's steer commands; the speed at
+    11.5 s, for the default JAX car and the one with tyre slip (``with_tyre_slip``), and
+    without the wave as the reference. Both gearboxes with ``margin`` km/h of hysteresis, so
+    that no car hunts at a shift threshold (the trained agents steer this way: bang-bang,
+    switching every few steps). Traces: the widest wave, for the plot."""
+    out, traces = [], {}
+    n = int(WEAVE_S / 0.0205)
+    cars = {"default JAX car": car_lib.default_car(gear_down_margin_kmh=margin),
+            "JAX car with tyre slip": car_lib.with_tyre_slip(
+                car_lib.default_car(gear_down_margin_kmh=margin))}
+    for amp, half in ((0.0, 1),) + WAVES:
+        gear = _hysteresis_gear(margin)
+        rec = torcs_run(STRAIGHT, lambda s, k, a=amp, h=half, g=gear: (
+            max(-1.0, min(1.0, _axis(s) + (a if (k // h) % 2 == 0 else -a))), WEAVE_ACCEL,
+            0.0, g(s)), n)
+        tt, tv = np.array([r["t"] for r in rec]), np.array([r["v"] for r in rec])
+        steer = np.array([r["cmd"][0] for r in rec])
+        what = (f"weaving, steer +/-{amp:g} every {half} steps" if amp else "no weaving")
+        jvs = []
+        for label, car in cars.items():
+            jv = _jax_steered(car, steer, WEAVE_ACCEL)
+            jvs.append(jv)
+            out.append(metric(f"{what}, accel {WEAVE_ACCEL} from the grid: speed at "
+                              f"{WEAVE_S:g} s ({label})", "km/h",
+                              float(np.interp(WEAVE_S, tt, tv)),
+                              float(np.interp(WEAVE_S, DT * np.arange(1, n + 1), jv)), 0.10))
+        if (amp, half) == WAVES[-1]:
+            traces["weave"] = (tt, tv, DT * np.arange(1, n + 1), *jvs)
+    return out, traces
 
 
 PEDALS = ((1.0, 0.0), (0.7, 0.0), (0.7, 0.021), (1.0, 0.021), (0.4, 0.0))
@@ -639,7 +710,7 @@ def rolling_fit(grid: list[float]) -> list[dict[str, Any]]:
                      rec[0]["v"], 0.0, 0.0, neutral, t_end))
     out = []
     for rolling in grid:
-        car = car_lib.default_car(rolling=rolling)
+        car = jax_car(rolling=rolling)
         errs = {}
         for name, rec, u0, accel, brake, neutral, t_end in runs:
             j = jax_straight(u0, accel, brake, int(t_end / DT), neutral, car)
@@ -665,7 +736,13 @@ def main() -> None:
                     help="also constant pedals from the grid and coasting, for JAX cars with "
                     "each rolling resistance (in g), e.g. 0.0043,0.006,0.008,0.01,0.012,0.015:"
                     " how sim_track.car.ROLLING was fitted (about 4 min more)")
+    ap.add_argument("--tyre-slip", action="store_true",
+                    help="every JAX car of the run with the tyre slip (yaw lag, front-tyre "
+                    "scrub, brake lock: sim_track.car.with_tyre_slip); writes "
+                    "sim_vs_torcs_slip.json and its plots in sim_vs_torcs_slip/")
     args = ap.parse_args()
+    SCRUB["on"] = args.tyre_slip
+    out_path = RESULTS.with_name("sim_vs_torcs_slip.json") if args.tyre_slip else RESULTS
     grids = {}
     for flag in ("understeer_grid", "rolling_grid"):
         text = getattr(args, flag)
@@ -679,6 +756,9 @@ def main() -> None:
     metrics += rpm_in_gears(args.quick)
     metrics += part_throttle(args.quick)
     metrics += gearbox_hysteresis(args.quick)
+    weave, weave_traces = weaving(args.quick)
+    metrics += weave
+    traces.update(weave_traces)
     metrics += rolling_fit(grids["rolling_grid"])
     laps, lap_traces = scripted_laps(args.quick)
     metrics += laps
@@ -690,14 +770,18 @@ def main() -> None:
     metrics += agent
     metrics += agent_transfer(args.quick)
     metrics += agent_transfer(args.quick, HYST_AGENT, HYST_AGENT_WHALE, HYSTERESIS_KMH)
+    metrics += agent_transfer(args.quick, SLIP_AGENT, SLIP_AGENT_WHALE, HYSTERESIS_KMH, True)
     traces.update(agent_traces)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    pngs = plots(traces, RESULTS.parent)
+    plot_dir = RESULTS.parent / "sim_vs_torcs_slip" if args.tyre_slip else RESULTS.parent
+    plot_dir.mkdir(parents=True, exist_ok=True)
+    pngs = plots(traces, plot_dir)
     # the JAX car's speedY in scripted laps is reported above; its lap speed traces too
     res = {
         "benchmark": "sim_vs_torcs", "quick": args.quick,
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
-        "car": "car1-trb1 (Debian torcs-data 1.3.7) vs sim_track.car.default_car()",
+        "car": "car1-trb1 (Debian torcs-data 1.3.7) vs sim_track.car.default_car()"
+               + (" with with_tyre_slip" if args.tyre_slip else ""),
         "wall_s": round(time.time() - t0, 1),
         "metrics": metrics,
         "cornering_table": corner_table,
@@ -708,12 +792,12 @@ def main() -> None:
         ],
         "plots": pngs,
     }
-    RESULTS.write_text(json.dumps(res, indent=1))
+    out_path.write_text(json.dumps(res, indent=1))
     for m in metrics:
         rel = "-" if m["rel_error"] is None else f"{100 * m['rel_error']:.1f} %"
         print(f"{'ok ' if m['ok'] else 'NO ' if m['ok'] is False else '   '} {m['name']}: "
               f"TORCS {m['torcs']} JAX {m['jaxsim']} ({rel})")
-    print(f"wrote {RESULTS} ({res['wall_s']} s)")
+    print(f"wrote {out_path} ({res['wall_s']} s)")
 
 
 if __name__ == "__main__":

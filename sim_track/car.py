@@ -31,9 +31,17 @@ left in a gear shift; engine speed omega; the four wheel speeds. One step of ``d
   split), so speedY is never identically 0 in a turn; the tyres give
   ``a_lat = clip(u r + (v* - v) / slip_tau, +/- a_lat_max)`` and ``dv/dt = a_lat - u r``: a
   too-fast corner slides out and the path radius grows past the kinematic one. Forward:
-  ``du/dt = (F_long - F_resist) / m + (v - v*) r`` (only a slide beyond the steady sideslip
+  ``du/dt = (F_long - F_resist - F_scrub) / m + (v - v*) r`` (only a slide beyond the steady sideslip
   trades lateral for forward speed; the steered front tyres' drag that balances ``v* r`` in
   a real car is not modelled).
+- Tyre slip (optional; ``with_tyre_slip``, off in ``default_car``): the yaw rate lags the
+  bicycle's, ``r += (r_kin - r) * min(1, dt / (yaw_lag * u))``; the front tyres, at the
+  slip angle ``alpha = |delta - atan(r (wheelbase + understeer u^2) / u)|`` between the wheels
+  and the steer that yaw rate needs, drag ``F_scrub = min(C N_f alpha, mu N_f) sin(alpha)``
+  (``C`` the ``cornering_stiffness``, ``N_f`` the front load): a weaving steer costs speed, as
+  in TORCS; and with ``brake_lock`` the brake force is not capped at the grip before the
+  drive is subtracted (``F_long = clip(F_d - brake * brake_force, +/- F_grip)``), so a
+  pedal above the grip locks the wheels under throttle too.
 - Surface: ``car_step(..., off_road=True)`` (the env passes |trackPos| > 1 of the previous
   step) uses ``mu_offroad`` and ``rolling_offroad`` instead of ``mu`` and ``rolling``: the
   road's asphalt against the grass beside it, scaled as TORCS does (see below).
@@ -100,6 +108,9 @@ class CarParams:
     yaw_grip: jax.Array
     understeer: jax.Array
     gear_down_margin_kmh: jax.Array  # the gearbox's hysteresis (sim_track.gearbox); 0: none
+    yaw_lag: jax.Array  # s per m/s: the yaw rate's lag behind the steering is yaw_lag * u; 0: none
+    cornering_stiffness: jax.Array  # 1/rad per unit front load: the front tyres' scrub; 0: none
+    brake_lock: jax.Array  # 1: a brake above the grip locks the wheels against the drive; 0: no
 
 
 # ---- car1-trb1 (Debian torcs-data 1.3.7, /usr/share/games/torcs/) -----------------------
@@ -207,6 +218,7 @@ DRAG = 0.5 * AIR_DENSITY * CX * FRONT_AREA + sum(
     AIR_DENSITY * area * math.sin(math.radians(angle)) for area, angle in (FRONT_WING, REAR_WING))
 ENGINE_BRAKE = 0.33
 
+
 # Off-road surface, from TORCS 1.3.7's own data and physics. simuv2's wheel.cpp
 # (SimWheelUpdateForce) multiplies the tyre grip by the surface's "friction" (kFriction) and
 # makes the rolling-resistance force load * "rolling resistance" (kRollRes). Surfaces
@@ -223,6 +235,29 @@ ROAD_FRICTION, ROAD_ROLLRES = 1.2, 0.001
 GRASS_FRICTION, GRASS_ROLLRES = 0.4, 0.01
 MU_OFFROAD = MU * GRASS_FRICTION / ROAD_FRICTION
 ROLLING_OFFROAD = ROLLING + (GRASS_ROLLRES - ROAD_ROLLRES)
+
+# Tyre slip (optional, off in default_car; ``with_tyre_slip`` switches it on). TORCS's car
+# cannot turn its yaw rate round at once (yaw inertia), so a weaving steer puts the front
+# tyres at slip angles that cost speed; the default car's kinematic yaw costs none, and its
+# brake takes at most the grip, so throttle still subtracts from a locking brake.
+# Measured (benchmarks/sim_vs_torcs.py, "weaving"): accel 0.9 from the grid with a steer
+# square wave (+/-0.3 to +/-1, half periods of 3-10 steps) leaves TORCS 16-42 km/h slower at
+# 11.5 s than without it, the default car 3-14 km/h; trained agents, whose steering is
+# bang-bang, switch sign every ~5 steps in TORCS and every step on the default car. Fitted
+# jointly (grids below, throwaway scripts of 2026-12-24 described in docs/notes/issue-13.md):
+# the weaving speed traces (mean error 2.2 % at 0.5 s samples) and 15 saved agents' greedy
+# closed-loop distances over 2,000 steps on both tracks (mean |log(JAX / TORCS)| 0.30 against
+# the default car's 0.42; TORCS >= 80 % of the JAX car for 27 of 30 runs against 23).
+# - YAW_LAG 0.004 s per m/s: the yaw rate's lag, proportional to speed as a dynamic
+#   bicycle's yaw response (grid 0-0.006);
+# - CORNERING_STIFFNESS 10 per rad (per unit front load): the scrub's linear slope (grid
+#   5-38; simuv2's own magic-formula slope, stiffness 20 x mu 1.6 x friction 1.2 = 38, fits
+#   the weaving traces with a lag of 0.002 but not the agents' closed loops);
+# - brake lock: a pedal above the grip locks the wheels whatever the throttle (TORCS at
+#   accel 0.95 and brake 0.8 from 90 km/h: 17 km/h after 1 s; default car 30, with it 14).
+WHEEL_STIFFNESS = 20.0  # */Wheel/stiffness
+YAW_LAG = 0.004
+CORNERING_STIFFNESS = 10.0
 
 
 def default_car(**overrides: float) -> CarParams:
@@ -245,12 +280,21 @@ def default_car(**overrides: float) -> CarParams:
         rear_weight=1.0 - FRONT_WEIGHT, cg_height=CG_HEIGHT_M,
         slip_tau=0.05, slip_gain=SLIP_GAIN, drive_slip=DRIVE_SLIP, yaw_grip=1.15,
         understeer=UNDERSTEER, gear_down_margin_kmh=gearbox.GEAR_DOWN_MARGIN_KMH,
+        yaw_lag=0.0, cornering_stiffness=0.0, brake_lock=0.0,
     )
     unknown = set(overrides) - set(base)
     if unknown:
         raise ValueError(f"unknown car constant(s) {sorted(unknown)}; allowed: {sorted(base)}")
     base.update(overrides)
     return CarParams(**{k: f(v) for k, v in base.items()})
+
+
+def with_tyre_slip(car: CarParams, on: bool = True) -> CarParams:
+    """``car`` with the tyre slip effects (``on``: the yaw lag ``YAW_LAG``, the front tyres'
+    scrub ``CORNERING_STIFFNESS`` and the brake lock) or without them (the default car's)."""
+    f = lambda v: jnp.asarray(v if on else 0.0, jnp.float32)  # noqa: E731
+    return car.replace(yaw_lag=f(YAW_LAG), cornering_stiffness=f(CORNERING_STIFFNESS),
+                       brake_lock=f(1.0))
 
 
 @struct.dataclass
@@ -358,7 +402,10 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     f_trac = mu * n_rear / (1.0 - mu * car.cg_height / car.wheelbase)
     f_drive = jnp.clip(f_engine, -f_trac, f_trac)
     f_brake_req = brake * car.brake_force
-    f_brake = jnp.minimum(f_brake_req, f_grip)
+    # default car: the brakes take at most the grip, so throttle still subtracts from a
+    # locking brake; brake_lock 1: the brake works against the drive as well (TORCS: the
+    # driven wheels lock under a pedal well above the grip, whatever the throttle)
+    f_brake = jnp.where(car.brake_lock > 0.0, f_brake_req, jnp.minimum(f_brake_req, f_grip))
     f_resist = car.drag * u2 + rolling * m * G * (u > 0.0)
     f_long = jnp.clip(f_drive - f_brake, -f_grip, f_grip)
     a_grip = f_grip / m
@@ -370,11 +417,21 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     delta = st.wheel_angle + jnp.clip(steer * car.steer_lock - st.wheel_angle, -step, step)
     r_max = car.yaw_grip * a_lat_max / jnp.maximum(u, 1.0)
     r = jnp.clip(u * jnp.tan(delta) / (car.wheelbase + car.understeer * u2), -r_max, r_max)
+    # optional yaw lag (time constant yaw_lag * u) and the front tyres' scrub at the slip
+    # angle between the wheels and the steer the yaw rate needs
+    lag = car.yaw_lag * u
+    r = jnp.where(lag > 0.0, st.yaw_rate + (r - st.yaw_rate) * jnp.minimum(
+        1.0, dt / jnp.maximum(lag, dt)), r)
+    alpha = jnp.abs(delta - jnp.arctan(r * (car.wheelbase + car.understeer * u2)
+                                       / jnp.maximum(u, 1.0)))
+    n_front = (1.0 - car.rear_weight) * m * G + (car.downforce - car.rear_downforce) * u2
+    f_scrub = jnp.minimum(car.cornering_stiffness * n_front * alpha, mu * n_front) \
+        * jnp.sin(alpha) * (u > 1.0)
     l_r = (1.0 - car.rear_weight) * car.wheelbase
     v_star = r * (l_r - car.slip_gain * u2)
     tau = jnp.maximum(car.slip_tau, dt)
     a_lat = jnp.clip(u * r + (v_star - v) / tau, -a_lat_max, a_lat_max)
-    du = (f_long - f_resist) / m + (v - v_star) * r  # the steady sideslip costs no speed
+    du = (f_long - f_resist - f_scrub) / m + (v - v_star) * r  # steady sideslip: no cost
     dv = a_lat - u * r
     u_new = jnp.maximum(u + dt * du, 0.0)
     v_new = v + dt * dv

@@ -40,11 +40,14 @@ from flax import struct
 
 from sim_track import obs as obs_lib
 from sim_track import rules as rules_lib
-from sim_track.car import CarParams, CarState, car_at_speed, car_step, default_car
+from sim_track.car import (CarParams, CarState, car_at_speed, car_step, default_car,
+                           with_tyre_slip)
 from sim_track.sensors import centreline_pose, localise, rangefinders, wrap_angle
 from sim_track.tracks import Track, load_track, pad_track
 
 MS_TO_KMH = 3.6
+# default_params keywords of the JAX car alone (TORCS has its own tyres and yaw dynamics)
+JAX_CAR_OPTIONS = ("tyre_slip",)
 GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0  # the flying starts' speed sequence
 FLYING_N_STARTS = 1024  # start points of flying starts (Aalborg: one per 2.5 m)
 
@@ -157,13 +160,17 @@ class SimTrackEnv:
         offroad_ends: bool | None = None,
         barrier_track_pos: float | None = None,
         gear_down_margin_kmh: float | None = None,
+        tyre_slip: bool | None = None,
     ) -> EnvParams:
         """Build EnvParams (host side, once): track by name/path or a :class:`Track`.
 
         ``rules``: a rule-set name of ``sim_track.rules.RULE_SETS`` ("paper", the default,
         or "reference") or an EpisodeRules; ``max_steps`` and the rule keywords given (not
         None) replace its fields (the sets' max_steps is 10,000). ``gear_down_margin_kmh``
-        (not None) replaces the car's gearbox hysteresis (``sim_track.gearbox``).
+        (not None) replaces the car's gearbox hysteresis (``sim_track.gearbox``);
+        ``tyre_slip`` (not None) switches the car's tyre slip effects on or off (yaw lag,
+        front-tyre scrub, brake lock: ``sim_track.car.with_tyre_slip``; a JAX-car option,
+        TORCS has its own tyres).
         """
         trk = load_track(track) if isinstance(track, str) else track
         angles = np.asarray(rangefinder_angles_deg, dtype=np.float64)
@@ -184,6 +191,8 @@ class SimTrackEnv:
                 raise ValueError("gear_down_margin_kmh: the gearbox's hysteresis in km/h, from "
                                  f"0 (none, gym_torcs' rule) to 20, got {gear_down_margin_kmh!r}")
             car = car.replace(gear_down_margin_kmh=jnp.float32(gear_down_margin_kmh))
+        if tyre_slip is not None:
+            car = with_tyre_slip(car, bool(tyre_slip))
         f = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
         params = EnvParams(
             track=trk, car=car, rangefinder_angles=f(np.radians(angles)), dt=f(dt),
@@ -279,5 +288,5 @@ def lap_length(params: EnvParams) -> float:
     return float(params.track.length)
 
 
-__all__ = ["EnvParams", "EnvState", "SimTrackEnv", "Sensors", "read_sensors", "sensors_obs",
+__all__ = ["JAX_CAR_OPTIONS", "EnvParams", "EnvState", "SimTrackEnv", "Sensors", "read_sensors", "sensors_obs",
            "stack_params", "with_starts", "flying_starts", "lap_length"]

@@ -43,3 +43,14 @@ def test_agents_are_driven_with_the_gearbox_they_trained_with(tmp_path):
     assert agent_transfer.main([str(hyst), "--max-steps", "100", "--gear-down-margin", "0",
                                 "--out", str(out)]) == 0
     assert [r["env"] for r in json.loads(out.read_text())["agents"]] == [{}] * 3
+
+
+def test_an_agent_trained_with_tyre_slip_drives_on_both_backends(tmp_path):
+    """The JAX car's own options (tyre slip) reach the JAX car and not TORCS."""
+    slip = learning.RESULTS / "agents" / "learning_slip3_sfpb_ref_rules_buf300k_300k.agent.msgpack"
+    out = tmp_path / "s.json"
+    assert agent_transfer.main([str(slip), "--max-steps", "100", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["agents"]
+    assert [r["env"] for r in rows] == [{"gear_down_margin_kmh": 3.0, "tyre_slip": True}] * 3
+    assert all(r["torcs_alpine_distance_m"] > 0 for r in rows)
+    assert learning.torcs_options(rows[0]["env"]) == {"gear_down_margin_kmh": 3.0}

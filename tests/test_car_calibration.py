@@ -68,6 +68,7 @@ def test_shipped_constants_still_match_the_xml():
         assert _num(root, wheel, "tire width") / 1000 == tyre[0]
         assert _num(root, wheel, "tire height-width ratio") == tyre[1]
         assert _num(root, wheel, "mu") == car_lib.TYRE_MU
+        assert _num(root, wheel, "stiffness") == car_lib.WHEEL_STIFFNESS
     assert _num(root, "Brake System", "max pressure") * 1e3 == car_lib.MAX_PRESSURE_PA
     assert _num(root, "Brake System", "front-rear brake repartition") == \
         car_lib.BRAKE_FRONT_SHARE
@@ -159,3 +160,54 @@ def test_braking_from_100_kmh_stops_within_the_calibrated_distance():
     assert float(st.x) == pytest.approx(TORCS_STOP_M, rel=0.10)  # the issue's 10 %
     assert stop_t == pytest.approx(1.28, rel=0.10)
     assert np.all(np.asarray(st.wheel_spin) == 0.0)  # locked, as TORCS's wheels
+
+
+def _weave_speed(car: car_lib.CarParams, amp: float, half: int = 5, seconds: float = 11.5
+                 ) -> float:
+    """km/h after ``seconds`` of accel 0.9 from rest with a steer square wave of +/-amp."""
+    n = int(seconds / 0.02)
+    steer = np.where((np.arange(n) // half) % 2 == 0, amp, -amp)
+    acts = jnp.asarray(np.stack([steer, np.full(n, 0.9), np.zeros(n)], 1), jnp.float32)
+
+    def body(s, a):
+        return car_lib.car_step(s, a, car, jnp.float32(0.02)), None
+
+    st, _ = jax.lax.scan(body, car_lib.car_at_rest(0.0, 0.0, 0.0, car), acts)
+    return 3.6 * float(st.u)
+
+
+def test_tyre_slip_is_off_by_default_and_costs_nothing_in_a_straight_line():
+    car = car_lib.default_car(gear_down_margin_kmh=3.0)
+    scrub = car_lib.with_tyre_slip(car)
+    assert float(car.yaw_lag) == 0.0 and float(car.cornering_stiffness) == 0.0
+    assert float(scrub.cornering_stiffness) == car_lib.CORNERING_STIFFNESS > 0.0
+    assert float(scrub.brake_lock) == 1.0
+    assert _weave_speed(scrub, 0.0) == _weave_speed(car, 0.0)  # bitwise: no steer, no scrub
+    off = car_lib.with_tyre_slip(scrub, on=False)
+    assert _weave_speed(off, 0.6) == _weave_speed(car, 0.6)
+
+
+def test_tyre_slip_makes_a_weaving_steer_cost_speed_as_in_torcs():
+    """Real TORCS (sim_vs_torcs, weaving): +/-0.6 every 5 steps at accel 0.9 leaves the car at
+    139 km/h after 11.5 s against 161 without the wave; the default JAX car loses ~7 km/h."""
+    car = car_lib.default_car(gear_down_margin_kmh=3.0)
+    scrub = car_lib.with_tyre_slip(car)
+    straight = _weave_speed(car, 0.0)
+    assert straight - _weave_speed(car, 0.6) < 10.0
+    assert 15.0 < straight - _weave_speed(scrub, 0.6) < 30.0
+
+
+def test_brake_lock_stops_a_car_under_throttle_as_torcs_does():
+    """Real TORCS (lockstep, 90.6 km/h, accel 0.95 and brake 0.8): 17 km/h after 1 s; the
+    default car's brake stops at the grip and the throttle still subtracts (30 km/h)."""
+    def after_1s(car: car_lib.CarParams) -> float:
+        st = car_lib.car_at_rest(0.0, 0.0, 0.0, car).replace(
+            u=jnp.float32(90.6 / 3.6), gear=jnp.int32(2), shift=jnp.float32(0.0))
+        a = jnp.asarray([0.0, 0.95, 0.8], jnp.float32)
+        st, _ = jax.lax.scan(lambda s, _: (car_lib.car_step(s, a, car, jnp.float32(0.02)),
+                                           None), st, None, length=50)
+        return 3.6 * float(st.u)
+
+    car = car_lib.default_car()
+    assert after_1s(car) > 25.0
+    assert 10.0 < after_1s(car_lib.with_tyre_slip(car)) < 20.0

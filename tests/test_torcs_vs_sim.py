@@ -120,3 +120,19 @@ def test_hysteresis_gear_policy_keeps_its_last_gear():
     assert [gear({"speedX": [v]}) for v in speeds] == [1, 2, 2, 2, 1, 3, 3, 4, 1]
     plain = _hysteresis_gear(0.0)
     assert [plain({"speedX": [v]}) for v in speeds] == [1, 2, 1, 1, 1, 3, 2, 4, 1]
+
+
+def test_the_scrub_car_weaves_as_real_torcs_does():
+    """A steer square wave at accel 0.9 (the trained agents' bang-bang steering): with the
+    tyre scrub the JAX car's speed after 11.5 s is within 10 % of TORCS's on every wave and
+    closer than the default car's; without the wave both cars agree."""
+    from benchmarks.sim_vs_torcs import weaving
+
+    rows = {r["name"]: r for r in weaving(quick=True)[0]}
+    scrub = [r for n, r in rows.items() if n.endswith("(JAX car with tyre slip)")]
+    plain = [r for n, r in rows.items() if n.endswith("(default JAX car)")]
+    assert len(scrub) == len(plain) == 5
+    assert all(r["ok"] for r in scrub)
+    assert plain[0]["ok"] and plain[0]["name"].startswith("no weaving")
+    for s, p in zip(scrub[1:], plain[1:], strict=True):
+        assert s["torcs"] == p["torcs"] and s["rel_error"] < p["rel_error"]
