@@ -271,3 +271,18 @@ def test_scr_mode_invalid_episodes_are_not_scored_by_the_trainer():
         assert res["fitness"][0] == pytest.approx(res["episode_reward"][0, :k].sum(), abs=1e-3)
     finally:
         benv.close()
+
+
+def test_gym_env_takes_the_gearbox_hysteresis():
+    from torcs_bridge.gym_env import TorcsEnv
+
+    with pytest.raises(ValueError, match="gear_down_margin_kmh.*0 .*20, got 25"):
+        TorcsEnv(max_steps=10, gear_down_margin_kmh=25.0, prelaunch=False)
+    env = TorcsEnv(max_steps=10, gear_down_margin_kmh=3.0, prelaunch=False)
+    try:
+        assert env.pool.gear_margin == 3.0
+        env.reset(seed=0)
+        obs, r, te, tr, info = env.step(np.array([0.0, 1.0, 0.0], np.float32))
+        assert obs.shape == (29,) and not te
+    finally:
+        env.close()

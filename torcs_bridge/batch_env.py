@@ -250,9 +250,6 @@ def make_batch_env(
             no_progress_steps, offroad_ends); see ``TorcsBatchEnv.default_params``.
     """
     check_installed()
-    if not 0.0 <= gear_down_margin_kmh <= 20.0:
-        raise ValueError("gear_down_margin_kmh: the gearbox's hysteresis in km/h, from 0 "
-                         f"(none, gym_torcs' rule) to 20, got {gear_down_margin_kmh!r}")
     key = (int(n), purpose, mode, bool(prelaunch), float(gear_down_margin_kmh))
     env = _ENVS.get(key)
     if env is None or env.pool._closed:

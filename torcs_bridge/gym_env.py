@@ -36,6 +36,8 @@ class TorcsEnv(gym.Env):
         offroad_ends: whether off the road ends the episode (None: the rule set's).
         max_timeouts: scr mode: client timeouts after which an episode is invalid (its
             info["invalid"], truncated); default the pool's.
+        gear_down_margin_kmh: the gearbox's hysteresis (``sim_track.gearbox``; 0: none,
+            gym_torcs' rule), as the JAX car's option of the same name.
     """
 
     metadata = {"render_modes": []}
@@ -51,6 +53,7 @@ class TorcsEnv(gym.Env):
         rules: str | EpisodeRules = "paper",
         offroad_ends: bool | None = None,
         max_timeouts: int = DEFAULT_MAX_TIMEOUTS,
+        gear_down_margin_kmh: float = 0.0,
     ) -> None:
         self.track = track
         self.rules = srules.rules(rules, max_steps=max_steps, min_progress_kmh=min_progress_kmh,
@@ -60,7 +63,7 @@ class TorcsEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-1e3, 1e3, (sobs.OBS_DIM,), np.float32)
         self.action_space = gym.spaces.Box(sobs.ACTION_LOW, sobs.ACTION_HIGH, dtype=np.float32)
         self.pool = TorcsPool(1, race=RaceConfig(track=track, mode=mode), prelaunch=prelaunch,
-                              max_timeouts=max_timeouts)
+                              max_timeouts=max_timeouts, gear_down_margin_kmh=gear_down_margin_kmh)
         self._needs_reset = True
 
     def reset(self, *, seed: int | None = None, options: dict | None = None

@@ -140,6 +140,9 @@ class TorcsPool:
         self.ident_timeout_s = ident_timeout_s
         self.max_retries = max_retries
         self.max_timeouts = max_timeouts
+        if not 0.0 <= gear_down_margin_kmh <= 20.0:
+            raise ValueError("gear_down_margin_kmh: the gearbox's hysteresis in km/h, from 0 "
+                             f"(none, gym_torcs' rule) to 20, got {gear_down_margin_kmh!r}")
         self.gear_margin = float(gear_down_margin_kmh)
         clean_stale_scratch()  # of drivers that died before they could
         self.slots = [Slot() for _ in range(n)]
