@@ -31,9 +31,9 @@ left in a gear shift; engine speed omega; the four wheel speeds. One step of ``d
   split), so speedY is never identically 0 in a turn; the tyres give
   ``a_lat = clip(u r + (v* - v) / slip_tau, +/- a_lat_max)`` and ``dv/dt = a_lat - u r``: a
   too-fast corner slides out and the path radius grows past the kinematic one. Forward:
-  ``du/dt = (F_long - F_resist - F_scrub) / m + (v - v*) r`` (only a slide beyond the steady sideslip
-  trades lateral for forward speed; the steered front tyres' drag that balances ``v* r`` in
-  a real car is not modelled).
+  ``du/dt = (F_long - F_resist - F_scrub) / m + (v - v*) r`` (only a slide beyond the
+  steady sideslip trades lateral for forward speed; the steered front tyres' drag that
+  balances ``v* r`` in a real car is not modelled; ``F_scrub`` is 0 but with tyre slip).
 - Tyre slip (optional; ``with_tyre_slip``, off in ``default_car``): the yaw rate lags the
   bicycle's, ``r += (r_kin - r) * min(1, dt / (yaw_lag * u))``; the front tyres, at the
   slip angle ``alpha = |delta - atan(r (wheelbase + understeer u^2) / u)|`` between the wheels

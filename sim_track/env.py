@@ -40,8 +40,7 @@ from flax import struct
 
 from sim_track import obs as obs_lib
 from sim_track import rules as rules_lib
-from sim_track.car import (CarParams, CarState, car_at_speed, car_step, default_car,
-                           with_tyre_slip)
+from sim_track.car import CarParams, CarState, car_at_speed, car_step, default_car, with_tyre_slip
 from sim_track.sensors import centreline_pose, localise, rangefinders, wrap_angle
 from sim_track.tracks import Track, load_track, pad_track
 
@@ -288,5 +287,5 @@ def lap_length(params: EnvParams) -> float:
     return float(params.track.length)
 
 
-__all__ = ["JAX_CAR_OPTIONS", "EnvParams", "EnvState", "SimTrackEnv", "Sensors", "read_sensors", "sensors_obs",
-           "stack_params", "with_starts", "flying_starts", "lap_length"]
+__all__ = ["JAX_CAR_OPTIONS", "EnvParams", "EnvState", "SimTrackEnv", "Sensors", "read_sensors",
+           "sensors_obs", "stack_params", "with_starts", "flying_starts", "lap_length"]
