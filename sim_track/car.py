@@ -34,14 +34,14 @@ left in a gear shift; engine speed omega; the four wheel speeds. One step of ``d
   ``du/dt = (F_long - F_resist - F_scrub) / m + (v - v*) r`` (only a slide beyond the
   steady sideslip trades lateral for forward speed; the steered front tyres' drag that
   balances ``v* r`` in a real car is not modelled; ``F_scrub`` is 0 but with tyre slip).
-- Tyre slip (optional; ``with_tyre_slip``, off in ``default_car``): the yaw rate lags the
-  bicycle's, ``r += (r_kin - r) * min(1, dt / (yaw_lag * u))``; the front tyres, at the
-  slip angle ``alpha = |delta - atan(r (wheelbase + understeer u^2) / u)|`` between the wheels
-  and the steer that yaw rate needs, drag ``F_scrub = min(C N_f alpha, mu N_f) sin(alpha)``
-  (``C`` the ``cornering_stiffness``, ``N_f`` the front load): a weaving steer costs speed, as
-  in TORCS; and with ``brake_lock`` the brake force is not capped at the grip before the
-  drive is subtracted (``F_long = clip(F_d - brake * brake_force, +/- F_grip)``), so a
-  pedal above the grip locks the wheels under throttle too.
+- Tyre slip (optional, the static switch ``tyre_slip``: ``with_tyre_slip``; off in
+  ``default_car``): the yaw rate lags the bicycle's, ``r += (r_kin - r) * min(1, dt /
+  (yaw_lag * u))``; the front tyres, at the slip angle ``alpha = |delta - atan(r (wheelbase
+  + understeer u^2) / u)|`` between the wheels and the steer that yaw rate needs, drag
+  ``F_scrub = min(C N_f alpha, mu N_f) sin(alpha)`` (``C`` the ``cornering_stiffness``,
+  ``N_f`` the front load): a weaving steer costs speed, as in TORCS; and the brake force is
+  not capped at the grip before the drive is subtracted (``F_long = clip(F_d - brake *
+  brake_force, +/- F_grip)``), so a pedal above the grip locks the wheels under throttle too.
 - Surface: ``car_step(..., off_road=True)`` (the env passes |trackPos| > 1 of the previous
   step) uses ``mu_offroad`` and ``rolling_offroad`` instead of ``mu`` and ``rolling``: the
   road's asphalt against the grass beside it, scaled as TORCS does (see below).
@@ -108,9 +108,11 @@ class CarParams:
     yaw_grip: jax.Array
     understeer: jax.Array
     gear_down_margin_kmh: jax.Array  # the gearbox's hysteresis (sim_track.gearbox); 0: none
-    yaw_lag: jax.Array  # s per m/s: the yaw rate's lag behind the steering is yaw_lag * u; 0: none
-    cornering_stiffness: jax.Array  # 1/rad per unit front load: the front tyres' scrub; 0: none
-    brake_lock: jax.Array  # 1: a brake above the grip locks the wheels against the drive; 0: no
+    yaw_lag: jax.Array  # s per m/s: the yaw rate's lag behind the steering is yaw_lag * u
+    cornering_stiffness: jax.Array  # 1/rad per unit front load: the front tyres' scrub
+    # static: the tyre slip (yaw lag, scrub, brake lock) is computed only where it is on, so
+    # the default car's step is the one it always was
+    tyre_slip: bool = struct.field(pytree_node=False, default=False)
 
 
 # ---- car1-trb1 (Debian torcs-data 1.3.7, /usr/share/games/torcs/) -----------------------
@@ -280,7 +282,7 @@ def default_car(**overrides: float) -> CarParams:
         rear_weight=1.0 - FRONT_WEIGHT, cg_height=CG_HEIGHT_M,
         slip_tau=0.05, slip_gain=SLIP_GAIN, drive_slip=DRIVE_SLIP, yaw_grip=1.15,
         understeer=UNDERSTEER, gear_down_margin_kmh=gearbox.GEAR_DOWN_MARGIN_KMH,
-        yaw_lag=0.0, cornering_stiffness=0.0, brake_lock=0.0,
+        yaw_lag=YAW_LAG, cornering_stiffness=CORNERING_STIFFNESS,
     )
     unknown = set(overrides) - set(base)
     if unknown:
@@ -290,11 +292,9 @@ def default_car(**overrides: float) -> CarParams:
 
 
 def with_tyre_slip(car: CarParams, on: bool = True) -> CarParams:
-    """``car`` with the tyre slip effects (``on``: the yaw lag ``YAW_LAG``, the front tyres'
-    scrub ``CORNERING_STIFFNESS`` and the brake lock) or without them (the default car's)."""
-    f = lambda v: jnp.asarray(v if on else 0.0, jnp.float32)  # noqa: E731
-    return car.replace(yaw_lag=f(YAW_LAG), cornering_stiffness=f(CORNERING_STIFFNESS),
-                       brake_lock=f(1.0))
+    """``car`` with the tyre slip effects (``on``: the yaw lag ``yaw_lag``, the front tyres'
+    scrub ``cornering_stiffness`` and the brake lock) or without them (the default car's)."""
+    return car.replace(tyre_slip=bool(on))
 
 
 @struct.dataclass
@@ -403,9 +403,9 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     f_drive = jnp.clip(f_engine, -f_trac, f_trac)
     f_brake_req = brake * car.brake_force
     # default car: the brakes take at most the grip, so throttle still subtracts from a
-    # locking brake; brake_lock 1: the brake works against the drive as well (TORCS: the
+    # locking brake; tyre slip: the brake works against the drive as well (TORCS: the
     # driven wheels lock under a pedal well above the grip, whatever the throttle)
-    f_brake = jnp.where(car.brake_lock > 0.0, f_brake_req, jnp.minimum(f_brake_req, f_grip))
+    f_brake = f_brake_req if car.tyre_slip else jnp.minimum(f_brake_req, f_grip)
     f_resist = car.drag * u2 + rolling * m * G * (u > 0.0)
     f_long = jnp.clip(f_drive - f_brake, -f_grip, f_grip)
     a_grip = f_grip / m
@@ -417,21 +417,21 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     delta = st.wheel_angle + jnp.clip(steer * car.steer_lock - st.wheel_angle, -step, step)
     r_max = car.yaw_grip * a_lat_max / jnp.maximum(u, 1.0)
     r = jnp.clip(u * jnp.tan(delta) / (car.wheelbase + car.understeer * u2), -r_max, r_max)
-    # optional yaw lag (time constant yaw_lag * u) and the front tyres' scrub at the slip
-    # angle between the wheels and the steer the yaw rate needs
-    lag = car.yaw_lag * u
-    r = jnp.where(lag > 0.0, st.yaw_rate + (r - st.yaw_rate) * jnp.minimum(
-        1.0, dt / jnp.maximum(lag, dt)), r)
-    alpha = jnp.abs(delta - jnp.arctan(r * (car.wheelbase + car.understeer * u2)
-                                       / jnp.maximum(u, 1.0)))
-    n_front = (1.0 - car.rear_weight) * m * G + (car.downforce - car.rear_downforce) * u2
-    f_scrub = jnp.minimum(car.cornering_stiffness * n_front * alpha, mu * n_front) \
-        * jnp.sin(alpha) * (u > 1.0)
+    f_scrub = 0.0
+    if car.tyre_slip:  # the yaw lag (time constant yaw_lag * u) and the front tyres' scrub
+        r = st.yaw_rate + (r - st.yaw_rate) * jnp.minimum(
+            1.0, dt / jnp.maximum(car.yaw_lag * u, dt))
+        alpha = jnp.abs(delta - jnp.arctan(r * (car.wheelbase + car.understeer * u2)
+                                           / jnp.maximum(u, 1.0)))
+        n_front = (1.0 - car.rear_weight) * m * G + (car.downforce - car.rear_downforce) * u2
+        f_scrub = jnp.minimum(car.cornering_stiffness * n_front * alpha, mu * n_front) \
+            * jnp.sin(alpha) * (u > 1.0)
     l_r = (1.0 - car.rear_weight) * car.wheelbase
     v_star = r * (l_r - car.slip_gain * u2)
     tau = jnp.maximum(car.slip_tau, dt)
     a_lat = jnp.clip(u * r + (v_star - v) / tau, -a_lat_max, a_lat_max)
-    du = (f_long - f_resist - f_scrub) / m + (v - v_star) * r  # steady sideslip: no cost
+    du = (f_long - f_resist - f_scrub if car.tyre_slip else f_long - f_resist) / m \
+        + (v - v_star) * r  # the steady sideslip costs no speed
     dv = a_lat - u * r
     u_new = jnp.maximum(u + dt * du, 0.0)
     v_new = v + dt * dv

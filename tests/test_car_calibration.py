@@ -179,9 +179,9 @@ def _weave_speed(car: car_lib.CarParams, amp: float, half: int = 5, seconds: flo
 def test_tyre_slip_is_off_by_default_and_costs_nothing_in_a_straight_line():
     car = car_lib.default_car(gear_down_margin_kmh=3.0)
     scrub = car_lib.with_tyre_slip(car)
-    assert float(car.yaw_lag) == 0.0 and float(car.cornering_stiffness) == 0.0
+    assert not car.tyre_slip and scrub.tyre_slip
     assert float(scrub.cornering_stiffness) == car_lib.CORNERING_STIFFNESS > 0.0
-    assert float(scrub.brake_lock) == 1.0
+    assert float(scrub.yaw_lag) == pytest.approx(car_lib.YAW_LAG)
     assert _weave_speed(scrub, 0.0) == _weave_speed(car, 0.0)  # bitwise: no steer, no scrub
     off = car_lib.with_tyre_slip(scrub, on=False)
     assert _weave_speed(off, 0.6) == _weave_speed(car, 0.6)
