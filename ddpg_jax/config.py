@@ -55,7 +55,7 @@ class HParams:
     @classmethod
     def reference(cls, n: int = 1) -> HParams:
         """The paper's reference set (Lillicrap; Table 5), repeated for n whales."""
-        return cls.create([1e-4] * n, [1e-3] * n, [0.99] * n, [1e-3] * n, [64] * n)
+        return cls.create(*([REFERENCE_HP[k]] * n for k in HP_NAMES))
 
     @property
     def n(self) -> int:
@@ -64,14 +64,18 @@ class HParams:
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """NumPy dict in the WOA search-space order."""
-        return {k: np.asarray(getattr(self, k)) for k in
-                ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")}
+        return {k: np.asarray(getattr(self, k)) for k in HP_NAMES}
 
     def take(self, i: int | slice) -> HParams:
         """A sub-population (keeps the whale axis)."""
         sl = i if isinstance(i, slice) else slice(i, i + 1)
-        return HParams(*(getattr(self, k)[sl] for k in
-                         ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")))
+        return HParams(*(getattr(self, k)[sl] for k in HP_NAMES))
+
+
+# The hyperparameters' names in HParams' field order (the WOA search space's order), and
+# the paper's reference set: Lillicrap et al. (2016), Table 5.
+HP_NAMES = tuple(f.name for f in dataclasses.fields(HParams))
+REFERENCE_HP = {"actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 1e-3, "batch_size": 64}
 
 
 @dataclasses.dataclass(frozen=True)
