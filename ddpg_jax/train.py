@@ -404,9 +404,12 @@ def results_from_stats(stats: Stats) -> dict[str, np.ndarray]:
     }
 
 
-@functools.wraps(Trainer)
 def make_train(config: DDPGConfig, benv: BatchEnv, env_params: Any) -> Trainer:
-    """Build the population trainer: ``trainer(hp, key) -> results`` (see Trainer).
+    """Build the population trainer of N whales on ``benv`` (one jitted program).
+
+    ``trainer(hp, key)`` trains every whale to the end and returns its results;
+    ``init`` / ``run_chunk`` / ``is_done`` / ``progress`` / ``results`` run the same training
+    in chunks (progress, checkpoints, bitwise resume).
 
     Args:
       config: frozen DDPGConfig (shapes, budget, noise).
