@@ -33,8 +33,9 @@ from typing import Any
 
 import numpy as np
 
+from ddpg_jax.config import HP_NAMES
+
 OUT = Path(__file__).resolve().parent / "results"
-HP = ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")
 
 
 def fitness_key(seed: int, t: int) -> Any:
@@ -48,7 +49,7 @@ def final_key(seed: int, n_seeds: int) -> np.ndarray:
     """The pipeline's key of its first final-stage training for this seed (raw uint32[2])."""
     import jax
 
-    from woa_jax.experiment import final_keys
+    from woa_jax.experiment.stages import final_keys
 
     return np.asarray(jax.random.key_data(final_keys(seed, n_seeds)[0]))
 
@@ -56,7 +57,7 @@ def final_key(seed: int, n_seeds: int) -> np.ndarray:
 def decode(space, x: np.ndarray) -> dict[str, np.ndarray]:
     """Decoded hyperparameters of box points [n, 5] (batch size as int32)."""
     v = space.decode(x)
-    return {n: np.asarray(v[n]) for n in HP}
+    return {n: np.asarray(v[n]) for n in HP_NAMES}
 
 
 class Lanes:
@@ -68,7 +69,7 @@ class Lanes:
         self.index: dict[bytes, int] = {}
 
     def add(self, key: np.ndarray, values: dict[str, Any]) -> int:
-        sig = key.tobytes() + b"".join(np.asarray(values[n]).tobytes() for n in HP)
+        sig = key.tobytes() + b"".join(np.asarray(values[n]).tobytes() for n in HP_NAMES)
         if sig not in self.index:
             self.index[sig] = len(self.keys)
             self.keys.append(np.asarray(key, np.uint32))
@@ -76,26 +77,27 @@ class Lanes:
         return self.index[sig]
 
     def arrays(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        vals = {n: np.asarray([v[n] for v in self.values]) for n in HP}
+        vals = {n: np.asarray([v[n] for v in self.values]) for n in HP_NAMES}
         return np.stack(self.keys), vals
 
 
 def train_lanes(exp, lanes: Lanes, name: str, keep_state: bool):
     """Train the lanes as one population (cached and checkpointed under the work dir)."""
-    from woa_jax.experiment import _hparams, eval_id
+    from woa_jax.experiment.runstore import eval_id
+    from woa_jax.experiment.training import hparams
 
     keys, vals = lanes.arrays()
-    trainer = exp.engine.trainer(len(keys), exp._search_max_batch())
+    trainer = exp.engine.trainer(len(keys), exp.max_batch)
     work = exp.run_dir / "evals" / f"{name}-{eval_id(keys, vals)}"
     exp.progress.phase(f"{name}: {len(keys)} trainings as one population")
-    res, state = exp.train(trainer, keys, _hparams(vals), work, keep_state=keep_state,
+    res, state = exp.train(trainer, keys, hparams(vals), work, keep_state=keep_state,
                            phase=name)
     return res, state, trainer
 
 
 def search(exp, space, optimizers: list[str], seeds: list[int]) -> dict[tuple, dict]:
     """All (optimizer, seed) searches in lockstep; per run its history and overhead."""
-    from woa_jax.executors import whale_keys
+    from woa_jax.experiment.executors.chunks import whale_keys
     from woa_jax.optimizers import make_optimizer, score
 
     cfg = exp.cfg
@@ -112,7 +114,7 @@ def search(exp, space, optimizers: list[str], seeds: list[int]) -> dict[tuple, d
             r["overhead_s"] += time.perf_counter() - t0
             vals = decode(space, x)
             wk = np.asarray(whale_keys(fitness_key(s, t), n))
-            where[(o, s)] = [lanes.add(wk[i], {k: vals[k][i] for k in HP}) for i in range(n)]
+            where[(o, s)] = [lanes.add(wk[i], {k: vals[k][i] for k in HP_NAMES}) for i in range(n)]
             r["x"].append(x)
             r["values"].append(vals)
         res, _, _ = train_lanes(exp, lanes, f"iter{t}", keep_state=False)
@@ -131,7 +133,7 @@ def search(exp, space, optimizers: list[str], seeds: list[int]) -> dict[tuple, d
         f = np.stack(r["fitness"])
         s = score(f, True)
         i_t, i_w = np.unravel_index(int(np.argmin(s)), s.shape)
-        r["best_values"] = {k: r["values"][i_t][k][i_w].item() for k in HP}
+        r["best_values"] = {k: r["values"][i_t][k][i_w].item() for k in HP_NAMES}
         r["best_fitness"] = float(f[i_t, i_w])
         r["best_so_far"] = np.maximum.accumulate(np.nanmax(np.where(np.isfinite(f), f,
                                                                     -np.inf), axis=1))
@@ -155,7 +157,7 @@ def validate(exp, runs: dict[tuple, dict], seeds: list[int], ref: dict[str, Any]
         t0 = time.monotonic()
         val = exp.engine.evaluate(jax.random.fold_in(jax.random.key(0), 2), trainer, state)
         score = np.asarray(val["episode_reward"], np.float64).mean(axis=1)
-        exp._add_time("validation", time.monotonic() - t0)
+        exp.add_time("validation", time.monotonic() - t0)
         cache.write_text(json.dumps(score.tolist()))
     for run, r in runs.items():
         r["validation_reward"] = float(score[lane_of[run]])
@@ -166,7 +168,7 @@ def validate(exp, runs: dict[tuple, dict], seeds: list[int], ref: dict[str, Any]
 def summarise(runs: dict[tuple, dict], ref_val: dict[int, float], optimizers: list[str],
               seeds: list[int]) -> dict[str, Any]:
     """Per optimizer: means with CIs, rank tests against WOA, overheads."""
-    from woa_jax import stats
+    from woa_jax.experiment import stats
 
     ref = [ref_val[s] for s in seeds]
     out: dict[str, Any] = {"reference_validation": {"per_seed": ref, **stats.mean_ci(ref)}}
@@ -274,8 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from woa_jax.experiment.runtime import deterministic_cpu
     from woa_jax.optimizers import OPTIMIZERS
-    from woa_jax.run import deterministic_cpu
 
     optimizers = [o.strip() for o in args.optimizers.split(",") if o.strip()]
     bad = [o for o in optimizers if o not in OPTIMIZERS]
@@ -286,17 +288,13 @@ def main(argv: list[str] | None = None) -> int:
     if n_seeds < 1:
         raise SystemExit(f"--seeds must be >= 1, got {n_seeds}")
     deterministic_cpu()
-    from woa_jax import config as cfgmod
-    from woa_jax import space as spacemod
-    from woa_jax.experiment import (
-        CONFIG_FILE,
-        REFERENCE_HP,
-        Experiment,
-        enable_compile_cache,
-        machine_info,
-        prepare_run_dir,
-    )
-    from woa_jax.progress import RunProgress
+    from ddpg_jax import REFERENCE_HP
+    from woa_jax.experiment import Experiment
+    from woa_jax.experiment import config as cfgmod
+    from woa_jax.experiment.hparams import search_space
+    from woa_jax.experiment.progress import RunProgress
+    from woa_jax.experiment.runstore import CONFIG_FILE, prepare_run_dir
+    from woa_jax.experiment.runtime import enable_compile_cache, machine_info
 
     quick = {"n_whales": 4, "n_iterations": 3} if args.quick and not args.preset else {}
     cfg = cfgmod.resolve(preset, {"progress": not args.no_progress, **quick})
@@ -309,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
     n, t_max, o_n = cfg.n_whales, cfg.n_iterations, len(optimizers)
     total = n * n_seeds * (1 + (t_max - 1) * o_n) + (o_n + 1) * n_seeds
     exp = Experiment(cfg, run_dir=work, progress=RunProgress(total, enabled=cfg.progress))
-    space = spacemod.preset(cfg.space)
+    space = search_space(cfg.space)
     started = work / "started.json"  # the machine and commit that began the trainings
     if not started.exists():
         started.write_text(json.dumps({**machine_info(), "loadavg_start": os.getloadavg()},
@@ -317,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     with exp.progress:
         runs = search(exp, space, optimizers, seeds)
-        ref_val = validate(exp, runs, seeds, {k: REFERENCE_HP[k] for k in HP})
+        ref_val = validate(exp, runs, seeds, {k: REFERENCE_HP[k] for k in HP_NAMES})
     wall = time.monotonic() - t0
     train_s = sum(exp._timing.values())  # all sessions' training and validation time
     exp.engine.close()

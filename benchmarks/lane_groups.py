@@ -32,7 +32,7 @@ def make_trainer(actor: tuple, critic: tuple, n: int, max_batch: int, group: int
                  steps: int):
     """A trainer of n whales on Aalborg that learns from step 64 on, `steps` steps a chunk."""
     import ddpg_jax
-    from woa_jax.experiment import jaxsim_env
+    from woa_jax.experiment.backends import jaxsim_env
 
     cfg = ddpg_jax.DDPGConfig(actor_hidden=actor, critic_hidden=critic, buffer_capacity=20_000,
                               max_batch_size=max_batch, warmup_steps=64, n_episodes=None,
@@ -61,12 +61,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     rounds = args.rounds or (2 if args.quick else 5)
 
-    from woa_jax.run import deterministic_cpu
+    from woa_jax.experiment.runtime import deterministic_cpu
 
     deterministic_cpu()  # as `python -m woa_jax.run` computes
     import jax
 
-    from woa_jax.experiment import machine_info
+    from woa_jax.experiment.runtime import machine_info
 
     load0 = os.getloadavg()
     out_rows = []

@@ -26,6 +26,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ddpg_jax.config import HP_NAMES, REFERENCE_HP
+
 RESULTS = Path(__file__).parent / "results"
 
 
@@ -36,7 +38,7 @@ def lap_m(track: str) -> float:
     return float(load_track(track).length)
 
 HPARAMS = {
-    "reference": dict(actor_lr=1e-4, critic_lr=1e-3, gamma=0.99, tau=1e-3, batch_size=64),
+    "reference": dict(REFERENCE_HP),
     "paper_optimum": dict(actor_lr=7e-4, critic_lr=4.6e-3, gamma=0.96, tau=6.7e-3,
                           batch_size=50),
     # the reference set with a longer horizon (the wide space's gamma reaches 0.999): at
@@ -452,8 +454,7 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
         params = env.default_params(track="aalborg", max_steps=cap,
                                     random_start=random_start, **starts, **env_kw)
     tr = ddpg_jax.make_train(cfg, benv, params)
-    hp = HParams.create(*([HPARAMS[h][k] for h, _ in whales] for k in
-                          ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")))
+    hp = HParams.create(*([HPARAMS[h][k] for h, _ in whales] for k in HP_NAMES))
     keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(2026), s))(
         np.array([s for _, s in whales]))
     st = tr.init(jax.random.key_data(keys), hp)
@@ -734,11 +735,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if args.merge:
         return merge(args.merge, Path(args.out))
-    from woa_jax.run import deterministic_cpu
+    from woa_jax.experiment.runtime import deterministic_cpu
 
     deterministic_cpu()
-    from woa_jax.experiment import machine_info
-    from woa_jax.rundir import atomic_write_json
+    from woa_jax.experiment.runstore import atomic_write_json
+    from woa_jax.experiment.runtime import machine_info
 
     if args.quick:
         args.nets = "64" if args.nets == "table3" else args.nets

@@ -60,11 +60,11 @@ def worker(cache_dir: str, n_later: int) -> dict:
     import jax
 
     from woa_jax import optimize
-    from woa_jax.optimize import cache_info
+    from woa_jax.search import cache_info
     from woa_jax.space import SearchSpace, Uniform
 
     import_s = time.perf_counter() - t0
-    # the application root's one call (what a notebook does once; see woa_jax.optimize)
+    # the application root's one call (what a notebook does once; see woa_jax.search)
     jax.config.update("jax_compilation_cache_dir", cache_dir)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
     t0 = time.perf_counter()

@@ -31,12 +31,12 @@ BACKENDS = ("jaxsim", "torcs")
 
 def draw_sets(k: int, seed: int, space_name: str = "wide") -> dict[str, np.ndarray]:
     """The reference set and k - 1 uniform draws from the space's unit box (decoded)."""
-    from woa_jax.report import HP_NAMES, REFERENCE_HP
-    from woa_jax.space import preset
+    from ddpg_jax import HP_NAMES, REFERENCE_HP
+    from woa_jax.experiment.hparams import search_space
 
     if k < 2:
         raise SystemExit(f"--sets: at least 2 hyperparameter sets, got {k}")
-    space = preset(space_name)
+    space = search_space(space_name)
     vals = space.decode(np.random.default_rng(seed).uniform(size=(k - 1, space.n_dims)))
     return {n: np.concatenate([[REFERENCE_HP[n]], np.asarray(vals[n], np.float64)])
             for n in HP_NAMES}
@@ -47,9 +47,8 @@ def backend_fitness(backend: str, values: dict[str, np.ndarray], steps: int, see
     """Train the sets as one population on one backend; (fitness per set, wall seconds)."""
     import jax
 
-    from woa_jax import config
-    from woa_jax.experiment import Experiment
-    from woa_jax.progress import RunProgress
+    from woa_jax.experiment import Experiment, config
+    from woa_jax.experiment.progress import RunProgress
 
     n = len(next(iter(values.values())))
     cfg = config.resolve("quick", {"backend": backend, "total_steps": steps,
@@ -107,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="draws and training key (default 0)")
     ap.add_argument("--out", default=str(RESULTS / "rank_check.json"))
     args = ap.parse_args(argv)
-    from woa_jax.run import deterministic_cpu
+    from woa_jax.experiment.runtime import deterministic_cpu
 
     deterministic_cpu()
     k = args.sets or 6

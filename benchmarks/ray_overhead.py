@@ -3,7 +3,8 @@
     python -m benchmarks.ray_overhead [--quick]
 
 The same 8 whales (hyperparameters drawn from the wide search space; a fresh key per repeat)
-train on the JAX backend through the two executors of `woa_jax.executors`, in one process:
+train on the JAX backend through the two executors of `woa_jax.experiment.executors`, in
+one process:
 
 - local: one program of 8 whales in this process (lane groups of 1, the CPU default);
 - ray: a local Ray of 2 CPUs, the default chunking (one chunk per worker: 2 tasks of 4
@@ -34,7 +35,7 @@ TARGET = 0.15
 
 def bench_config(quick: bool):
     """8 whales, 64-unit networks (the quick preset's), a short fixed step budget."""
-    from woa_jax import config as C
+    from woa_jax.experiment import config as C
 
     return C.resolve("smoke", dict(
         n_whales=8, n_iterations=1, total_steps=800 if quick else 3_000, max_steps=500,
@@ -46,21 +47,21 @@ def whales(cfg, seed: int = 0) -> dict:
     """8 points of the wide space (as the WOA's first iteration draws them)."""
     import numpy as np
 
-    from woa_jax import space
+    from woa_jax.experiment.hparams import search_space
 
-    sp = space.preset(cfg.space)
+    sp = search_space(cfg.space)
     u = np.random.default_rng(seed).uniform(size=(cfg.n_whales, sp.n_dims))
     return {k: np.asarray(v) for k, v in sp.decode(u).items()}
 
 
-def time_iterations(exp, executor, values, keys) -> list[dict]:
-    """Wall time of each iteration (one fitness call per key) through `executor`."""
+def time_iterations(exp, values, keys) -> list[dict]:
+    """Wall time of each iteration (one fitness call per key) through `exp`'s executor."""
     import numpy as np
 
     out = []
     for key in keys:
         t0 = time.monotonic()
-        fit = executor.fitness(exp, key, values)
+        fit = exp.fitness(key, values)
         wall = time.monotonic() - t0
         res = exp._last_eval[2]
         task = float(np.max(res["task_s"])) if "task_s" in res else None
@@ -76,17 +77,19 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     repeats = args.repeats or (2 if args.quick else 5)
 
-    from woa_jax.run import deterministic_cpu
+    from woa_jax.experiment.runtime import deterministic_cpu
 
     deterministic_cpu()  # as `python -m woa_jax.run` (and its workers) computes
     import jax
     import numpy as np
     import ray
 
-    from woa_jax import executors as X
     from woa_jax import experiment
+    from woa_jax.experiment.executors import RayExecutor
+    from woa_jax.experiment.executors.ray_executor import worker_env
+    from woa_jax.experiment.runtime import enable_compile_cache
 
-    cache = experiment.enable_compile_cache(None)
+    cache = enable_compile_cache(None)
     if cache:
         os.environ.setdefault("WOA_JAX_COMPILE_CACHE", cache)
     load0 = os.getloadavg()
@@ -101,23 +104,21 @@ def main(argv: list[str] | None = None) -> int:
         exp.prepare()
         return exp
 
-    local = X.LocalExecutor()
-    exp_l = fresh_exp("local", local)
+    exp_l = fresh_exp("local", None)  # the local executor on the experiment's engine
     t0 = time.monotonic()
-    local.fitness(exp_l, keys[0], values)
+    exp_l.fitness(keys[0], values)
     warm = {"local": time.monotonic() - t0}
-    runs = {"local": time_iterations(exp_l, local, values, keys[1:])}
+    runs = {"local": time_iterations(exp_l, values, keys[1:])}
 
     t0 = time.monotonic()
-    ray.init(num_cpus=2, include_dashboard=False, runtime_env={"env_vars": X.worker_env()})
+    ray.init(num_cpus=2, include_dashboard=False, runtime_env={"env_vars": worker_env()})
     warm["ray_init"] = time.monotonic() - t0
     for mode, size in (("ray_2x4", 0), ("ray_1x8", 8)):  # 0: default, one chunk per worker
-        rex = X.RayExecutor(chunk_size=size)
-        exp_r = fresh_exp(mode, rex)
+        exp_r = fresh_exp(mode, RayExecutor(chunk_size=size))
         t0 = time.monotonic()
-        rex.fitness(exp_r, keys[0], values)
+        exp_r.fitness(keys[0], values)
         warm[mode] = time.monotonic() - t0
-        runs[mode] = time_iterations(exp_r, rex, values, keys[1:])
+        runs[mode] = time_iterations(exp_r, values, keys[1:])
     ray.shutdown()
 
     med = statistics.median

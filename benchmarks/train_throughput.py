@@ -81,7 +81,7 @@ def workloads(quick: bool) -> list[dict]:
 def make_trainer(w: dict, buckets: tuple | None):
     """A trainer of w's whales on Aalborg (lane groups of one, learning from step 64)."""
     import ddpg_jax
-    from woa_jax.experiment import jaxsim_env
+    from woa_jax.experiment.backends import jaxsim_env
 
     cfg = ddpg_jax.DDPGConfig(actor_hidden=w["actor"], critic_hidden=w["critic"],
                               buffer_capacity=w["buffer"], max_batch_size=MAX_BATCH,
@@ -263,11 +263,11 @@ def main(argv: list[str] | None = None) -> int:
     if "xla_force_host_platform_device_count" not in flags:  # before JAX starts
         os.environ["XLA_FLAGS"] = (f"{flags} --xla_force_host_platform_device_count="
                                    f"{args.devices}").strip()
-    from woa_jax.run import deterministic_cpu
+    from woa_jax.experiment.runtime import deterministic_cpu
 
     deterministic_cpu()  # as `python -m woa_jax.run` computes
     import ddpg_jax
-    from woa_jax.experiment import machine_info
+    from woa_jax.experiment.runtime import machine_info
 
     rounds = args.rounds or (2 if args.quick else 5)
     buckets = ddpg_jax.batch_ladder(MAX_BATCH, args.bucket_step)

@@ -58,7 +58,7 @@ def run_jax_function(name: str, n_seeds: int, n_whales: int, n_iter: int, repeat
     import jax
 
     from woa_jax import testfunctions, woa
-    from woa_jax.optimize import make_run
+    from woa_jax.search import make_run
 
     tf = testfunctions.get(name)
     params = woa.make_params(tf.lower, tf.upper, n_whales=n_whales, n_iterations=n_iter,

@@ -20,7 +20,7 @@ run directly in the function's box (`make_params(lower, upper)`, as the referenc
 `benchmarks.woa_functions` do), whose origin is the box centre.
 
 Part 2 (the bias diagnostic). On a flat fitness (all zeros) and on pure noise (uniform per
-evaluation), in the 5-D `preset("wide")` space at the paper's budget (8 x 10), per optimiser:
+evaluation), in the 5-D `search_space("wide")` space at the paper's budget (8 x 10), per optimiser:
 a histogram per dimension (10 bins over the unit box) of all evaluated points and of the
 final leader, and the share of evaluated points within 1 % of each bound (a uniform search:
 1 % each). Writes benchmarks/results/woa_shifted.json, .md and .png (or --out).
@@ -138,7 +138,7 @@ def raw_box(name: str, forms: tuple[str, ...], seeds: list[int], n: int, t: int)
 
     from woa_jax import testfunctions as tf
     from woa_jax import woa
-    from woa_jax.optimize import run_jax
+    from woa_jax.search import run_jax
 
     base = tf.get(name)
     params = woa.make_params(base.lower, base.upper, n_whales=n, n_iterations=t)
@@ -202,13 +202,14 @@ def path_check(seed: int, n: int, t: int) -> dict:
 
 
 def diagnostic(seeds: list[int], n: int, t: int) -> dict:
-    """Flat and pure-noise fitness in preset("wide"): where each optimiser's points lie."""
+    """Flat and pure-noise fitness in search_space("wide"): where each optimiser's points lie."""
     import jax
     import jax.numpy as jnp
 
-    from woa_jax import optimize, preset
+    from woa_jax import optimize
+    from woa_jax.experiment.hparams import search_space
 
-    space = preset("wide")
+    space = search_space("wide")
 
     def flat(values):
         return np.zeros(np.asarray(values["gamma"]).shape, np.float32)
@@ -276,7 +277,7 @@ def markdown(rows: dict, diag: dict, cfg: dict) -> str:
                     wins[k] += forms[form][k]["median"] == best
         lines.append(f"| {form} | " + " | ".join(str(wins[k]) for k in OPTIMIZERS) + " |")
     lines += ["", f"Bias diagnostic: {diag['n_whales']} x {diag['n_iterations']} in "
-              f"`preset(\"{diag['space']}\")`, {len(diag['seeds'])} seeds; share of all "
+              f"`search_space(\"{diag['space']}\")`, {len(diag['seeds'])} seeds; share of all "
               "evaluated points within 1 % of the lower / upper bound (mean over the 5 "
               "dimensions; uniform: 1 % / 1 %), the share of final leaders there, and the "
               "share of runs whose best point lies within 1 % of a bound in some dimension "

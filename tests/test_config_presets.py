@@ -1,10 +1,10 @@
-"""woa_jax.config: presets, TOML layering, validation messages, resume diffs, budget."""
+"""woa_jax.experiment.config: presets, TOML layering, validation messages, resume diffs, budget."""
 
 from __future__ import annotations
 
 import pytest
 
-from woa_jax import config as C
+from woa_jax.experiment import config as C
 
 
 def test_presets_resolve_and_paper_matches_section_5_2():
@@ -139,10 +139,12 @@ def test_random_start_only_on_jaxsim_and_old_configs_resume():
 
 
 def test_lane_group_resolution():
-    from woa_jax import experiment as E
+    import jax
+
+    from woa_jax.experiment import training as E
 
     cpu = C.resolve("smoke")
-    assert E.lane_group(cpu) == (1 if E.jax.default_backend() == "cpu" else None)  # auto
+    assert E.lane_group(cpu) == (1 if jax.default_backend() == "cpu" else None)  # auto
     assert E.lane_group(cpu.replace(lane_group=3)) == 3
     assert E.ddpg_config(cpu.replace(lane_group=3), 64).lane_group == 3
     assert E.lane_group(cpu.replace(lane_group=-1)) is None  # one vmapped batch
@@ -156,7 +158,7 @@ def test_lane_group_resolution():
 
 
 def test_batch_buckets_resolution():
-    from woa_jax import experiment as E
+    from woa_jax.experiment import training as E
 
     cpu = C.resolve("smoke", {"lane_group": 1})
     assert E.ddpg_config(cpu, 512).batch_buckets == tuple(range(32, 513, 32))
@@ -174,7 +176,7 @@ def test_batch_buckets_resolution():
 
 
 def test_learning_remedy_options_reach_the_ddpg_config():
-    from woa_jax import experiment as E
+    from woa_jax.experiment import training as E
 
     base = E.ddpg_config(C.resolve("smoke"), 64)
     assert base.ou_theta == (0.6, 1.0, 1.0)  # the reference code's, annealed

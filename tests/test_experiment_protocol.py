@@ -15,9 +15,10 @@ import pytest
 
 from ddpg_jax.env_api import vmap_env
 from ddpg_jax.probe_envs import CountdownEnv
-from woa_jax import config as C
 from woa_jax import experiment
-from woa_jax import space as sp
+from woa_jax.experiment import config as C
+from woa_jax.experiment import runstore
+from woa_jax.experiment.hparams import search_space
 
 H = 8  # probe episode length
 
@@ -111,7 +112,7 @@ def test_known_answers(full_run):
     assert result["final"]["reference"]["hparams"]["batch_size"] == 64
     best = result["search"]["best_values"]
     assert result["final"]["optimised"]["hparams"]["batch_size"] == best["batch_size"]
-    sp.preset("wide").bounds_check(best)
+    search_space("wide").bounds_check(best)
     for name in ("report.md", "table5.md", "table6.csv", "whales.json", "fig7_validation.png",
                  "config.toml", "result.json", "final/actors.msgpack",
                  "final/agents.agent.msgpack"):
@@ -170,7 +171,7 @@ def test_ready_made_fitness_with_optimize(tmp_path):
 
     cfg = _cfg()
     fit = experiment.make_ddpg_fitness(cfg, tmp_path, engine=CountingEngine(cfg))
-    res = optimize(fit, sp.preset("wide"), n_whales=2, n_iterations=1, seed=3,
+    res = optimize(fit, search_space("wide"), n_whales=2, n_iterations=1, seed=3,
                    backend="host", fitness_with_key=True)
     assert res.n_evaluations == 2 and res.best_fitness == pytest.approx(3 * H)
 
@@ -178,18 +179,18 @@ def test_ready_made_fitness_with_optimize(tmp_path):
 def test_run_dir_checks(full_run, tmp_path):
     d = full_run[0]
     with pytest.raises(C.ConfigError, match="'run_dir'.*not empty.*--resume"):
-        experiment.prepare_run_dir(d, _cfg(), resume=False)
+        runstore.prepare_run_dir(d, _cfg(), resume=False)
     with pytest.raises(C.ConfigError, match=r"differs.*in seed \(seed: stored 0, now 5\)"):
-        experiment.prepare_run_dir(d, _cfg(seed=5), resume=True)
+        runstore.prepare_run_dir(d, _cfg(seed=5), resume=True)
     with pytest.raises(C.ConfigError, match="'resume'.*holds no config.toml"):
-        experiment.prepare_run_dir(tmp_path / "empty", _cfg(), resume=True)
+        runstore.prepare_run_dir(tmp_path / "empty", _cfg(), resume=True)
     if os.geteuid() != 0:
         ro = tmp_path / "ro"
         ro.mkdir()
         ro.chmod(0o500)
         try:
             with pytest.raises(C.ConfigError, match="'run_dir': cannot write"):
-                experiment.prepare_run_dir(ro / "run", _cfg(), resume=False)
+                runstore.prepare_run_dir(ro / "run", _cfg(), resume=False)
         finally:
             ro.chmod(0o700)
 

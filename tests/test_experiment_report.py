@@ -1,4 +1,5 @@
-"""woa_jax.report and woa_jax.plots on a synthetic result with known answers (no training)."""
+"""woa_jax.experiment.reporting (report, plots) on a synthetic result with known answers
+(no training)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,10 @@ import json
 import numpy as np
 import pytest
 
-from woa_jax import experiment, plots, report, stats
-from woa_jax import space as sp
+from ddpg_jax import REFERENCE_HP
+from woa_jax.experiment import config, records, stats
+from woa_jax.experiment.hparams import search_space
+from woa_jax.experiment.reporting import plots, report
 
 
 def _validation(rng, k, scale):
@@ -31,7 +34,7 @@ def _record(it, w, hp, fitness, n_ep=12):
 @pytest.fixture
 def result():
     rng = np.random.default_rng(0)
-    space = sp.preset("wide")
+    space = search_space("wide")
     recs = []
     for it in range(3):
         for w in range(3):
@@ -40,15 +43,15 @@ def result():
             fit = float(10 * it + w) if (it, w) != (1, 1) else float("-inf")
             recs.append(_record(it, w, hp, fit))
     best = recs[-1]
-    search = experiment.search_summary(None, recs, space)
+    search = records.search_summary(None, recs, space)
     runs = lambda scale, s0: [  # noqa: E731
         {"seed": s, "lane": s0 + s, "train": _record(-1, s0 + s, best["hparams"], 5.0),
          "validation": _validation(rng, 4, scale)} for s in range(2)]
     final = {"optimised": {"hparams": best["hparams"], "runs": runs(100.0, 0)},
-             "reference": {"hparams": dict(report.REFERENCE_HP), "runs": runs(50.0, 2)}}
-    cfg = experiment.cfgmod.resolve("smoke")
+             "reference": {"hparams": dict(REFERENCE_HP), "runs": runs(50.0, 2)}}
+    cfg = config.resolve("smoke")
     return {"config": cfg.to_dict(), "search": search, "records": recs, "final": final,
-            "seeds": experiment.seeds_info(cfg), "timing": {"total_s": 1.0},
+            "seeds": records.seeds_info(cfg), "timing": {"total_s": 1.0},
             "machine": {"cpu count": "2"}, "command": "python -m woa_jax.run --preset smoke"}
 
 
@@ -184,11 +187,11 @@ def test_driving_section_on_the_training_track(result):
 
 def test_bound_share_of_the_search_in_report(result, tmp_path):
     """Constructed records: 2 of 4 gammas at the lower bound, 1 batch size at the upper."""
-    space = sp.preset("wide")
+    space = search_space("wide")
     hps = [{"actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": g, "tau": 1e-3, "batch_size": b}
            for g, b in ((0.9, 64), (0.9005, 64), (0.95, 512), (0.99, 100))]
     recs = [_record(0, w, hp, float(w)) for w, hp in enumerate(hps)]
-    share = experiment.search_summary(None, recs, space)["bound_share"]
+    share = records.search_summary(None, recs, space)["bound_share"]
     assert share["gamma"] == {"lower": 0.5, "upper": 0.0}
     assert share["batch_size"] == {"lower": 0.0, "upper": 0.25}
     assert share["actor_lr"] == {"lower": 0.0, "upper": 0.0}

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from benchmarks import hpo_comparison
-from woa_jax.config import ConfigError
+from woa_jax.experiment.config import ConfigError
 
 
 @pytest.mark.slow

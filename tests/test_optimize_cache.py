@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from woa_jax import optimize
-from woa_jax.optimize import _decode_numpy, cache_info, clear_cache
+from woa_jax.search import _decode_numpy, cache_info, clear_cache
 from woa_jax.space import Integer, LogUniform, SearchSpace, Uniform
 
-pytestmark = pytest.mark.filterwarnings("ignore::woa_jax.optimize.BoundWarning")
+pytestmark = pytest.mark.filterwarnings("ignore::woa_jax.BoundWarning")
 
 
 def _space(hi: float = 1.0) -> SearchSpace:

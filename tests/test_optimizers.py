@@ -5,8 +5,7 @@ import warnings
 import numpy as np
 import pytest
 
-from woa_jax import optimizers
-from woa_jax.optimize import optimize
+from woa_jax import optimize, optimizers
 from woa_jax.space import Integer, LogUniform, SearchSpace, Uniform
 
 SPACE = SearchSpace({"x": Uniform(-5.0, 5.0), "lr": LogUniform(1e-5, 1e-2),

@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 
 from benchmarks.rank_check import draw_sets, markdown, rank_correlation
-from woa_jax.report import REFERENCE_HP
-from woa_jax.space import preset
+from ddpg_jax import REFERENCE_HP
+from woa_jax.experiment.hparams import search_space
 
 
 def test_sets_start_with_the_reference_and_stay_in_the_space():
     vals = draw_sets(6, seed=3)
     assert all(len(v) == 6 for v in vals.values())
     assert {n: v[0] for n, v in vals.items()} == pytest.approx(REFERENCE_HP)
-    space = preset("wide")
+    space = search_space("wide")
     for n, dim in space.dims.items():
         assert np.all((vals[n][1:] >= dim.lo) & (vals[n][1:] <= dim.hi)), n
     again, other = draw_sets(6, seed=3), draw_sets(6, seed=4)

@@ -19,9 +19,10 @@ import pytest
 ray = pytest.importorskip(
     "ray", reason='ray is not installed: pip install ".[ray]" (CI installs .[test,ray])')
 
-from woa_jax import config as C  # noqa: E402
-from woa_jax import executors as X  # noqa: E402
 from woa_jax import experiment  # noqa: E402
+from woa_jax.experiment import config as C  # noqa: E402
+from woa_jax.experiment import runtime, training  # noqa: E402
+from woa_jax.experiment.executors import ray_executor as X  # noqa: E402
 
 # a compile cache shared with the other tests' subprocesses and the Ray workers
 CACHE = os.environ.get("WOA_JAX_COMPILE_CACHE") or str(
@@ -31,7 +32,7 @@ CACHE = os.environ.get("WOA_JAX_COMPILE_CACHE") or str(
 @pytest.fixture(scope="module")
 def cluster():
     os.environ.setdefault("WOA_JAX_COMPILE_CACHE", CACHE)
-    experiment.enable_compile_cache(CACHE)
+    runtime.enable_compile_cache(CACHE)
     if ray.is_initialized():
         ray.shutdown()
     ray.init(num_cpus=2, include_dashboard=False, runtime_env={"env_vars": X.worker_env()})
@@ -92,7 +93,7 @@ def ray_split(cluster, tmp_path_factory):
 
 
 def test_ray_default_chunks_are_bitwise_local(local, ray_split):
-    assert experiment.lane_group(_cfg()) == 1  # the CPU default
+    assert training.lane_group(_cfg()) == 1  # the CPU default
     summary, recs, d = ray_split
     names = sorted(_pids(d / "pids"))  # 2 whales on 2 workers: two tasks of one whale
     assert len(names) == 2 and names[0].endswith("-w0-0.0.pid"), names

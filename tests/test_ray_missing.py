@@ -7,8 +7,9 @@ import sys
 
 import pytest
 
-from woa_jax import executors as X
-from woa_jax import run
+from woa_jax.experiment import cli as run
+from woa_jax.experiment import executors as X
+from woa_jax.experiment.executors import chunks as K
 
 
 @pytest.fixture
@@ -51,23 +52,23 @@ def test_bad_executor_name(kw, words):
 def test_chunk_slices_cover_every_whale_once():
     for n in range(1, 10):
         for size in range(1, n + 2):
-            sl = X.chunk_slices(n, size)
+            sl = K.chunk_slices(n, size)
             idx = [i for s in sl for i in range(s.start, s.stop)]
             assert idx == list(range(n))
             assert all(0 < s.stop - s.start <= size for s in sl)
-    assert X.balanced_chunk_size(8, 2) == 4 and X.balanced_chunk_size(3, 2) == 2
-    assert X.balanced_chunk_size(8, 4, lane_group=4) == 4  # rounded up to whole groups
-    assert X.balanced_chunk_size(9, 2, lane_group=2) == 6
-    assert X.balanced_chunk_size(8, 8, lane_group=1) == 1
+    assert K.balanced_chunk_size(8, 2) == 4 and K.balanced_chunk_size(3, 2) == 2
+    assert K.balanced_chunk_size(8, 4, lane_group=4) == 4  # rounded up to whole groups
+    assert K.balanced_chunk_size(9, 2, lane_group=2) == 6
+    assert K.balanced_chunk_size(8, 8, lane_group=1) == 1
     for group in (None, 1, 2, 4):
-        assert X.bitwise_chunking(4, X.chunk_slices(4, 4), group)  # one chunk: always
-    assert not X.bitwise_chunking(4, X.chunk_slices(4, 2), None)  # no groups: one chunk only
-    assert X.bitwise_chunking(4, X.chunk_slices(4, 2), 2)
-    assert X.bitwise_chunking(5, X.chunk_slices(5, 4), 2)  # chunks start at 0 and 4
-    assert not X.bitwise_chunking(4, X.chunk_slices(4, 2), 4)
-    assert not X.bitwise_chunking(6, X.chunk_slices(6, 3), 2)
+        assert K.bitwise_chunking(4, K.chunk_slices(4, 4), group)  # one chunk: always
+    assert not K.bitwise_chunking(4, K.chunk_slices(4, 2), None)  # no groups: one chunk only
+    assert K.bitwise_chunking(4, K.chunk_slices(4, 2), 2)
+    assert K.bitwise_chunking(5, K.chunk_slices(5, 4), 2)  # chunks start at 0 and 4
+    assert not K.bitwise_chunking(4, K.chunk_slices(4, 2), 4)
+    assert not K.bitwise_chunking(6, K.chunk_slices(6, 3), 2)
     with pytest.raises(X.ExecutorError, match="chunk_size"):
-        X.chunk_slices(4, 0)
+        K.chunk_slices(4, 0)
 
 
 def test_whale_keys_are_the_trainers_keys():
@@ -77,8 +78,8 @@ def test_whale_keys_are_the_trainers_keys():
     from ddpg_jax.train import _to_raw_keys
 
     key = jax.random.fold_in(jax.random.key(3), 7)
-    k = X.whale_keys(key, 5)
+    k = K.whale_keys(key, 5)
     assert k.shape == (5, 2) and k.dtype == np.uint32
     np.testing.assert_array_equal(k, np.asarray(_to_raw_keys(key, 5)))
-    np.testing.assert_array_equal(X.whale_keys(k, 5), k)  # a batch is kept as is
+    np.testing.assert_array_equal(K.whale_keys(k, 5), k)  # a batch is kept as is
     assert len({tuple(r) for r in k.tolist()}) == 5

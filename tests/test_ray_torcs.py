@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("ray", reason='ray is not installed: pip install ".[ray]"')
 
 from tests.test_ray_cli import _cli  # noqa: E402
-from woa_jax import config as C  # noqa: E402
+from woa_jax.experiment import config as C  # noqa: E402
 
 
 @pytest.mark.torcs

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import pytest
 from flax import serialization, struct
 
-from woa_jax.experiment import restore_state
+from woa_jax.experiment.training import restore_state
 
 
 @struct.dataclass

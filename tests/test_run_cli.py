@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from woa_jax import config as C
-from woa_jax import run
+from woa_jax.experiment import cli as run
+from woa_jax.experiment import config as C
 
 
 def _main(argv, capsys):
@@ -118,9 +118,9 @@ def test_resume_of_a_run_stored_before_lane_groups_keeps_one_batch(tmp_path):
         ln for ln in text.splitlines() if not ln.startswith("lane_group")))
     cfg, resume = run.config_from_args(run.build_parser().parse_args(["--resume", str(d)]))
     assert resume and cfg.lane_group == -1  # as that run computed: one vmapped batch
-    from woa_jax import experiment
+    from woa_jax.experiment import runstore
 
-    experiment.prepare_run_dir(d, cfg, resume=True)  # the run dir's own check agrees
+    runstore.prepare_run_dir(d, cfg, resume=True)  # the run dir's own check agrees
 
 
 def test_resume_needs_a_run_dir(tmp_path, capsys):
@@ -134,7 +134,7 @@ def test_live_progress_display_shows_phase_whales_best_and_eta():
     import numpy as np
     from rich.console import Console
 
-    from woa_jax.progress import RunProgress
+    from woa_jax.experiment.progress import RunProgress
 
     buf = io.StringIO()
     with RunProgress(6, console=Console(file=buf, force_terminal=True, width=140)) as p:

@@ -18,7 +18,7 @@ def test_example_notebook_executes(tmp_path, monkeypatch):
 
     # the kernel inherits these: the CLI's deterministic CPU flag and the tests' compile cache
     # (the notebook's smoke programs are then those of the smoke test: compiled once)
-    from woa_jax.run import DETERMINISTIC_CPU_FLAG
+    from woa_jax.experiment.runtime import DETERMINISTIC_CPU_FLAG
 
     monkeypatch.setenv("MPLBACKEND", "Agg")
     monkeypatch.setenv("WOA_JAX_COMPILE_CACHE", CACHE)

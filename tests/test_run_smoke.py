@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from woa_jax import config as C
+from woa_jax.experiment import config as C
 
 # a compile cache shared by this session's subprocesses (results do not depend on it)
 CACHE = os.environ.get("WOA_JAX_COMPILE_CACHE") or str(

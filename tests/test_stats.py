@@ -1,4 +1,4 @@
-"""woa_jax.stats on synthetic data with known answers."""
+"""woa_jax.experiment.stats on synthetic data with known answers."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats as sst
 
-from woa_jax import stats
+from woa_jax.experiment import stats
 
 
 def test_fully_separated_3_vs_3_exact():

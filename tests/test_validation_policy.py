@@ -14,8 +14,8 @@ from ddpg_jax.env_api import vmap_env
 from ddpg_jax.networks import actor_apply
 from ddpg_jax.probe_envs import BanditEnv
 from ddpg_jax.train import _to_raw_keys
-from woa_jax import config as C
 from woa_jax import experiment
+from woa_jax.experiment import config as C
 
 ENV = BanditEnv()
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from woa_jax import woa
-from woa_jax.optimize import make_run
+from woa_jax.search import make_run
 
 
 def _run_branches(params, fitness, key):

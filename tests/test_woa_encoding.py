@@ -10,10 +10,10 @@ import pytest
 
 from woa_jax import optimize, woa
 from woa_jax.checkpoint import SETTINGS_FILE
-from woa_jax.optimize import make_run
+from woa_jax.search import make_run
 from woa_jax.space import SearchSpace, Uniform
 
-pytestmark = pytest.mark.filterwarnings("ignore::woa_jax.optimize.BoundWarning")
+pytestmark = pytest.mark.filterwarnings("ignore::woa_jax.BoundWarning")
 D = 10
 SPACE = SearchSpace({f"x{i}": Uniform(-100.0, 100.0) for i in range(D)})
 KW = dict(n_whales=20, n_iterations=50, seed=1, maximize=False)

@@ -8,12 +8,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from woa_jax import BoundWarning, optimize, preset
+from woa_jax import BoundWarning, optimize
 from woa_jax.checkpoint import CHECKPOINT_FILE, SETTINGS_FILE
+from woa_jax.experiment.hparams import search_space
 from woa_jax.space import Integer, SearchSpace, Uniform
 
-SPACE = preset("wide")
-pytestmark = pytest.mark.filterwarnings("ignore::woa_jax.optimize.BoundWarning")
+SPACE = search_space("wide")
+pytestmark = pytest.mark.filterwarnings("ignore::woa_jax.BoundWarning")
 
 
 def _fitness(xp, values):
@@ -231,6 +232,6 @@ def test_checkpoint_resume_and_refusal(tmp_path, host_result):
     with pytest.raises(ValueError, match="n_iterations"):
         optimize(fit, SPACE, backend="host", run_dir=tmp_path, **{**KW, "n_iterations": 13})
     with pytest.raises(ValueError, match="space"):
-        optimize(fit, preset("paper"), backend="host", run_dir=tmp_path, **KW)
+        optimize(fit, search_space("paper"), backend="host", run_dir=tmp_path, **KW)
     with pytest.raises(ValueError, match="seed"):
         optimize(fit, SPACE, backend="host", run_dir=tmp_path, **{**KW, "seed": 9})

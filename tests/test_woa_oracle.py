@@ -9,7 +9,7 @@ from scipy import stats
 
 from tests.woa_oracle import woa_numpy
 from woa_jax import testfunctions, woa
-from woa_jax.optimize import make_run
+from woa_jax.search import make_run
 
 N_SEEDS, N_WHALES, N_ITER = 30, 12, 30
 CHECK_AT = (9, N_ITER - 1)  # leader score after these iterations

@@ -14,7 +14,8 @@ CHILD = textwrap.dedent(
     """
     import sys, time
     import jax, numpy as np
-    from woa_jax import optimize, preset
+    from woa_jax import optimize
+    from woa_jax.experiment.hparams import search_space
 
     def fitness(key, values):
         time.sleep(0.03)
@@ -22,7 +23,7 @@ CHILD = textwrap.dedent(
         return -np.abs(values["gamma"] - 0.95) - 1e-3 * values["batch_size"] + 0.01 * noise
 
     def run(run_dir, out):
-        r = optimize(fitness, preset("wide"), n_whales=4, n_iterations=40, seed=11,
+        r = optimize(fitness, search_space("wide"), n_whales=4, n_iterations=40, seed=11,
                      backend="host", fitness_with_key=True, run_dir=run_dir)
         arrays = {"positions": r.history.positions, "fitness": r.history.fitness,
                   "leader_position": r.history.leader_position,

@@ -5,15 +5,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from woa_jax.space import DIMENSION_NAMES, Integer, LogUniform, SearchSpace, Uniform, preset
+from ddpg_jax import HP_NAMES, REFERENCE_HP
+from woa_jax.experiment.hparams import search_space
+from woa_jax.space import Integer, LogUniform, SearchSpace, Uniform
 
-REFERENCE = {"actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 1e-3, "batch_size": 64}
 TABLE5 = {"actor_lr": 7e-4, "critic_lr": 4.6e-3, "gamma": 0.96, "tau": 6.7e-3, "batch_size": 50}
 
 
 def test_paper_preset_is_table_2():
-    sp = preset("paper")
-    assert sp.names == DIMENSION_NAMES
+    sp = search_space("paper")
+    assert sp.names == HP_NAMES
     assert sp.dims["actor_lr"] == LogUniform(1e-5, 1e-4)
     assert sp.dims["critic_lr"] == LogUniform(1e-4, 1e-3)
     assert sp.dims["gamma"] == Uniform(0.0, 1.0)
@@ -23,13 +24,13 @@ def test_paper_preset_is_table_2():
 
 def test_paper_preset_excludes_table_5_optimum():
     with pytest.raises(ValueError, match="actor_lr"):
-        preset("paper").bounds_check(TABLE5)
+        search_space("paper").bounds_check(TABLE5)
 
 
-@pytest.mark.parametrize("values", [REFERENCE, TABLE5], ids=["reference", "table5"])
+@pytest.mark.parametrize("values", [REFERENCE_HP, TABLE5], ids=["reference", "table5"])
 def test_wide_preset_contains_reference_and_table_5_away_from_bounds(values):
-    sp = preset()
-    assert sp.names == DIMENSION_NAMES
+    sp = search_space()
+    assert sp.names == HP_NAMES
     sp.bounds_check(values)
     u = sp.encode(values)
     assert not any(sp.at_bound(u).values())
@@ -41,7 +42,7 @@ def test_wide_preset_contains_reference_and_table_5_away_from_bounds(values):
 
 def test_unknown_preset_lists_allowed():
     with pytest.raises(ValueError, match=r"'paper', 'wide'"):
-        preset("huge")
+        search_space("huge")
 
 
 @pytest.mark.parametrize(
@@ -82,7 +83,7 @@ def test_log_uniform_is_log_linear():
 
 
 def test_decode_traceable_and_matches_numpy():
-    sp = preset()
+    sp = search_space()
     u = np.random.default_rng(0).random((4, 6, 5)).astype(np.float32)
     jitted = jax.jit(jax.vmap(sp.decode))(jnp.asarray(u))
     plain = sp.decode(u)
@@ -94,7 +95,7 @@ def test_decode_traceable_and_matches_numpy():
 
 
 def test_decode_clips_and_checks_width():
-    sp = preset("paper")
+    sp = search_space("paper")
     out = sp.decode(np.array([-0.5, 1.5, 0.5, 2.0, -1.0]))
     assert out["actor_lr"] == pytest.approx(1e-5)
     assert out["critic_lr"] == pytest.approx(1e-3)
@@ -105,16 +106,16 @@ def test_decode_clips_and_checks_width():
 
 
 def test_bounds_check_names_dimension():
-    sp = preset("paper")
+    sp = search_space("paper")
     with pytest.raises(ValueError, match="batch_size"):
-        sp.bounds_check({**REFERENCE, "actor_lr": 5e-5, "critic_lr": 5e-4, "batch_size": 1000})
+        sp.bounds_check({**REFERENCE_HP, "actor_lr": 5e-5, "critic_lr": 5e-4, "batch_size": 1000})
     with pytest.raises(ValueError, match="missing"):
         sp.bounds_check({"actor_lr": 5e-5})
 
 
 def test_encode_missing_name():
     with pytest.raises(ValueError, match="missing"):
-        preset().encode({"actor_lr": 1e-4})
+        search_space().encode({"actor_lr": 1e-4})
 
 
 def test_bound_share_counts_a_constructed_case():

@@ -20,7 +20,8 @@ state. The result is decoded with NumPy (`SearchSpace.decode` on NumPy input), n
 
 Across processes, JAX's persistent compilation cache saves most of the first call's
 compile. The library does not switch it on (no global `jax.config` below the application
-root); `python -m woa_jax.run --compile-cache DIR` does, and a notebook does it once with
+root); an application does that once at its root (the experiment: `--compile-cache DIR`), a
+notebook with
 
     jax.config.update("jax_compilation_cache_dir", "/path/to/cache")
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)  # keep small ones too
@@ -29,8 +30,6 @@ root); `python -m woa_jax.run --compile-cache DIR` does, and a notebook does it 
 from __future__ import annotations
 
 import inspect
-import sys
-import types
 import warnings
 import weakref
 from collections import OrderedDict
@@ -366,7 +365,7 @@ def optimize(
         variant: "reference" or "per_dimension".
         backend: "jax" (whole run one jitted `lax.scan`; per-iteration jitted steps when
             `run_dir` or `on_iteration` is given), "host" (Python ask/tell loop, for
-            fitness that runs outside JAX, e.g. TORCS), or "auto": "jax" when `fitness_fn`
+            fitness that runs outside JAX, e.g. a simulator), or "auto": "jax" when `fitness_fn`
             traces under `jax.eval_shape`, else "host". Pass "host" explicitly for fitness
             functions with side effects (auto calls them once with abstract values).
         fitness_with_key: pass a fresh key per iteration, `fold_in`-derived from seed and t
@@ -584,13 +583,3 @@ def _result(space, params, state, hist, backend, settings, optimizer="woa",
         settings=settings,
         optimizer=optimizer,
     )
-
-
-class _CallableModule(types.ModuleType):
-    """`woa_jax.optimize` is both this module and, called, the `optimize` function."""
-
-    def __call__(self, *args: Any, **kwargs: Any) -> Result:
-        return optimize(*args, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule

@@ -23,8 +23,6 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-DIMENSION_NAMES = ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")
-
 
 def _xp(x: Any):
     """NumPy for NumPy/Python input, jax.numpy for JAX arrays and tracers."""
@@ -246,45 +244,3 @@ class SearchSpace:
         return {n: {"lower": float(np.mean(u[:, i] <= tol)),
                     "upper": float(np.mean(u[:, i] >= 1.0 - tol))}
                 for i, n in enumerate(self.names)}
-
-
-PRESETS = ("paper", "wide")
-
-
-def preset(name: str = "wide") -> SearchSpace:
-    """The named search space over (actor_lr, critic_lr, gamma, tau, batch_size).
-
-    - "paper": the paper's Table 2 exactly: actor lr LogUniform[1e-5, 1e-4], critic lr
-      LogUniform[1e-4, 1e-3], gamma Uniform[0, 1], tau Uniform[0, 1e-2], batch Integer[32, 512].
-      Note the paper's reported optimum (Table 5: actor lr 7e-4, critic lr 4.6e-3) lies
-      outside these ranges, so this preset cannot reproduce it.
-    - "wide" (the default): one decade (learning rates, tau) or a comparable margin beyond
-      both the usual reference values (1e-4, 1e-3, 0.99, 1e-3, 64) and the paper's Table 5
-      optimum (7e-4, 4.6e-3, 0.96, 6.7e-3, 50), none of which lies within 1 % of a bound:
-      actor lr LogUniform[1e-5, 1e-2], critic lr LogUniform[1e-4, 1e-1],
-      gamma Uniform[0.9, 0.999], tau LogUniform[1e-4, 5e-2], batch Integer[16, 512].
-      gamma stays below 1 (an undiscounted return diverges) and above 0.9 (shorter
-      horizons cannot learn a lap); tau is log-scale since its useful values span decades.
-
-    Raises:
-        ValueError: unknown name (listing the allowed ones).
-    """
-    if name == "paper":
-        dims = {
-            "actor_lr": LogUniform(1e-5, 1e-4),
-            "critic_lr": LogUniform(1e-4, 1e-3),
-            "gamma": Uniform(0.0, 1.0),
-            "tau": Uniform(0.0, 1e-2),
-            "batch_size": Integer(32, 512),
-        }
-    elif name == "wide":
-        dims = {
-            "actor_lr": LogUniform(1e-5, 1e-2),
-            "critic_lr": LogUniform(1e-4, 1e-1),
-            "gamma": Uniform(0.9, 0.999),
-            "tau": LogUniform(1e-4, 5e-2),
-            "batch_size": Integer(16, 512),
-        }
-    else:
-        raise ValueError(f"unknown search-space preset {name!r}; allowed: {list(PRESETS)}")
-    return SearchSpace(dims)

@@ -10,16 +10,28 @@ positions, every whale's record, and report.md.
 from __future__ import annotations
 
 import argparse
-import os
 import shlex
+import signal
 import sys
 import time
 import tomllib
 from pathlib import Path
 from typing import Any
 
-from woa_jax import config as cfgmod
-from woa_jax.config import HELP, PRESETS, ConfigError, ExperimentConfig
+from sim_track.tracks import load_track
+from woa_jax.experiment import config as cfgmod
+from woa_jax.experiment.backends import check_backend
+from woa_jax.experiment.calibration import calibrate, estimate
+from woa_jax.experiment.config import HELP, ConfigError, ExperimentConfig
+from woa_jax.experiment.executors import EXECUTORS, make_executor
+from woa_jax.experiment.hparams import SPACES
+from woa_jax.experiment.presets import PRESET_NAMES, PRESETS
+from woa_jax.experiment.reporting import report
+from woa_jax.experiment.runstore import SEARCH_FILE
+from woa_jax.experiment.runtime import deterministic_cpu, enable_compile_cache
+from woa_jax.experiment.stages import Experiment
+from woa_jax.experiment.training import Engine, Interrupted, ddpg_config
+from woa_jax.optimizers import OPTIMIZERS
 
 # flag name -> config field (flags are the field names with dashes, except these)
 ALIASES = {"n_whales": "whales", "n_iterations": "iterations", "n_seeds": "seeds"}
@@ -94,18 +106,16 @@ def build_parser() -> argparse.ArgumentParser:
             kw["help"] += " [" + ", ".join(
                 f"{n}: {_show(PRESETS[n].get(f, default))}" for n in PRESETS) + "]"
         if f == "preset":
-            kw["choices"] = cfgmod.PRESET_NAMES
+            kw["choices"] = PRESET_NAMES
         elif f in ("backend", "validate_backend"):
             kw["choices"] = cfgmod.BACKENDS
         elif f == "space":
-            kw["choices"] = cfgmod.SPACES
+            kw["choices"] = SPACES
         elif f == "noise":
             kw["choices"] = cfgmod.NOISES
         elif f == "warmup_actions":
             kw["choices"] = cfgmod.WARMUP_ACTIONS
         elif f == "optimizer":
-            from woa_jax.optimizers import OPTIMIZERS
-
             kw["choices"] = OPTIMIZERS
         elif isinstance(default, bool):
             kw.update(action="store_const", const=True)
@@ -130,8 +140,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def add_executor_args(p: argparse.ArgumentParser) -> None:
     """--executor and the Ray options (they do not change results)."""
-    from woa_jax.executors import EXECUTORS
-
     p.add_argument("--executor", choices=EXECUTORS, default="local",
                    help="where the search's trainings run: local (one vmapped program per "
                         "iteration, default) | ray (chunks of whales as Ray tasks)")
@@ -190,24 +198,15 @@ def config_from_args(args: argparse.Namespace) -> tuple[ExperimentConfig, bool]:
 
 def preflight(cfg: ExperimentConfig) -> None:
     """Checks that need the packages (backend installed, DDPGConfig fields, tracks)."""
-    from woa_jax import experiment
-
-    experiment.check_backend(cfg.backend)
-    experiment.check_backend(cfg.resolved_validate_backend)
+    check_backend(cfg.backend)
+    check_backend(cfg.resolved_validate_backend)
     try:
-        experiment.ddpg_config(cfg, 512)
+        ddpg_config(cfg, 512)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"option 'ddpg' (DDPGConfig): {err}") from err
-    try:
-        from sim_track import tracks
-    except ImportError:
-        return
-    load = getattr(tracks, "load_track", None)
-    if load is None:
-        return
     for opt in ("train_track", "val_track"):
         try:
-            load(getattr(cfg, opt))
+            load_track(getattr(cfg, opt))
         except Exception as err:  # noqa: BLE001
             raise ConfigError(f"option {opt!r}: cannot load track {getattr(cfg, opt)!r} "
                               f"({err}); allowed: aalborg, alpine-1 or a TORCS track .xml") from err
@@ -238,21 +237,17 @@ def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status (2: bad input, 130: interrupted)."""
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
-    from woa_jax.experiment import enable_compile_cache
-
     enable_compile_cache(args.compile_cache)
     try:
         cfg, resume = config_from_args(args)
         preflight(cfg)
-        from woa_jax import experiment
-        from woa_jax.executors import make_executor
-
+        engine = Engine(cfg)
         executor = make_executor(args.executor, address=args.ray_address,
                                  chunk_size=args.ray_chunk_size,
                                  max_retries=args.ray_max_retries,
-                                 cpus_per_task=args.ray_cpus_per_task)
+                                 cpus_per_task=args.ray_cpus_per_task, engine=engine)
         command = "python -m woa_jax.run " + shlex.join(argv)
-        exp = experiment.Experiment(cfg, command=command.strip(), executor=executor)
+        exp = Experiment(cfg, engine=engine, command=command.strip(), executor=executor)
         if args.dry_run:
             print_budget(cfg, exp.run_dir)
             print(cfgmod.toml_text(cfg))
@@ -262,28 +257,26 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print_budget(cfg, exp.run_dir)
-    if not args.no_calibrate and not (exp.run_dir / experiment.SEARCH_FILE).exists():
+    if not args.no_calibrate and not (exp.run_dir / SEARCH_FILE).exists():
         t0 = time.monotonic()
-        cal = experiment.calibrate(exp)
-        est = experiment.estimate(cfg, cal)
+        cal = calibrate(exp)
+        est = estimate(cfg, cal)
         print(f"  calibration ({time.monotonic() - t0:.1f} s): compile {cal['compile_s']:.1f} s,"
               f" {cal['pop_steps_per_s']:.0f} population steps/s ({cfg.n_whales} whales)")
         print(f"  estimated time <= {_minutes(est['total_s'])} (search <= "
               f"{_minutes(est['search_s'])}, final <= {_minutes(est['final_s'])}, validation "
               f"~{_minutes(est['validation_s'])}, compiles ~{_minutes(est['compile_s'])}); "
               "episodes that end early make it shorter", flush=True)
-    experiment.install_sigint(exp)
+    install_sigint(exp)
     try:
         result = exp.run()
-    except experiment.Interrupted as err:
+    except Interrupted as err:
         print(f"\ninterrupted: {err}\nresume with: python -m woa_jax.run --resume {exp.run_dir}",
               file=sys.stderr)
         return 130
     s = result["search"]
     best = ", ".join(f"{k}={v:.4g}" for k, v in s["best_values"].items())
     print(f"best whale: fitness {s['best_fitness']:.4g}; {best}")
-    from woa_jax import report
-
     print(report.verdict(result))
     if s.get("warning"):
         print(f"warning: {s['warning']}")
@@ -291,16 +284,17 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-DETERMINISTIC_CPU_FLAG = "--xla_cpu_multi_thread_eigen=false"
+def install_sigint(exp: Experiment) -> None:
+    """SIGINT sets exp.stop_requested (checkpoint after the chunk); a second one aborts."""
 
+    def handler(signum: int, frame: Any) -> None:
+        if exp.stop_requested:
+            raise KeyboardInterrupt
+        exp.stop_requested = True
+        print("\nSIGINT: stopping after the current chunk with a checkpoint "
+              "(press Ctrl-C again to abort)", file=sys.stderr, flush=True)
 
-def deterministic_cpu() -> None:
-    """Single-threaded Eigen matmuls on the CPU: multi-threaded ones may round differently
-    from one process to the next, which would break bitwise resume. Must run before JAX
-    initialises its backend; a user's own setting of the flag in XLA_FLAGS wins."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_multi_thread_eigen" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {DETERMINISTIC_CPU_FLAG}".strip()
+    signal.signal(signal.SIGINT, handler)
 
 
 if __name__ == "__main__":

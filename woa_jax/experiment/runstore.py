@@ -1,4 +1,5 @@
-"""The run directory's files, written atomically: temp file, fsync, rename.
+"""The run directory: its file names, atomic writes (temp file, fsync, rename), npz and
+JSON I/O, training ids, and creating or checking a run dir.
 
 A reader never sees a half-written file, so a run killed at any moment (SIGKILL) leaves
 either the old or the new version of each file.
@@ -6,13 +7,30 @@ either the old or the new version of each file.
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import os
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
+import jax
 import numpy as np
+
+from ddpg_jax.config import HP_NAMES
+from woa_jax.experiment import config as cfgmod
+from woa_jax.experiment.config import ExperimentConfig
+
+CONFIG_FILE = "config.toml"
+SEARCH_FILE = "search.json"
+FINAL_FILE = "final.json"
+AGENTS_FILE = "agents.agent.msgpack"  # under final/: ddpg_jax.checkpoint.save_agent
+RESULT_FILE = "result.json"
+TIMING_FILE = "timing.json"
+RESULTS_FILE = "results.npz"  # in a training's work dir: the training is done
+STATE_FILE = "state.msgpack"  # in a training's work dir: its last checkpoint
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -51,3 +69,78 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
 def read_json(path: str | os.PathLike) -> Any:
     """Load a JSON file."""
     return json.loads(Path(path).read_text())
+
+
+def npz_bytes(d: dict[str, Any]) -> bytes:
+    """A dict of arrays as .npz bytes."""
+    buf = io.BytesIO()
+    np.savez(buf, **{k: np.asarray(v) for k, v in d.items()})
+    return buf.getvalue()
+
+
+def save_npz(path: str | os.PathLike, d: dict[str, Any]) -> None:
+    """Write a dict of arrays as .npz atomically."""
+    atomic_write_bytes(path, npz_bytes(d))
+
+
+def load_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a dict of arrays from .npz."""
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def key_bytes(key: Any) -> bytes:
+    """The raw bits of a PRNG key (typed or raw uint32)."""
+    k = jax.numpy.asarray(key) if not isinstance(key, jax.Array) else key
+    if jax.numpy.issubdtype(k.dtype, jax.dtypes.prng_key):
+        k = jax.random.key_data(k)
+    return np.asarray(k).tobytes()
+
+
+def eval_id(key: Any, values: dict[str, np.ndarray]) -> str:
+    """A stable id of one population training: hash of its key and hyperparameters."""
+    h = hashlib.sha256(key_bytes(key))
+    for n in HP_NAMES:
+        h.update(n.encode())
+        h.update(np.ascontiguousarray(values[n]).tobytes())
+    return h.hexdigest()[:16]
+
+
+def default_run_dir(cfg: ExperimentConfig) -> Path:
+    """runs/<preset>-<YYYYmmdd-HHMMSS>."""
+    return Path("runs") / f"{cfg.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def prepare_run_dir(run_dir: Path, cfg: ExperimentConfig, resume: bool) -> None:
+    """Create run_dir and write cfg's config.toml, or (resume) check it against cfg.
+
+    Raises:
+      ConfigError: unwritable run dir, a non-empty dir without resume, or a resume whose
+        config differs (naming the differing keys).
+    """
+    stored = run_dir / CONFIG_FILE
+    if resume:
+        if not stored.exists():
+            raise cfgmod.ConfigError(f"option 'resume': {str(run_dir)!r} holds no "
+                                     f"{CONFIG_FILE}; allowed: a run directory of this tool")
+        old = cfgmod.load_toml(stored)
+        d = cfgmod.diff(old, cfg.to_dict())
+        if d:
+            detail = "; ".join(f"{k}: stored {old.get(k)!r}, now {cfg.to_dict().get(k)!r}"
+                               for k in d)
+            raise cfgmod.ConfigError(f"option 'resume': the config differs from the stored "
+                                     f"run's in {', '.join(d)} ({detail}); refusing to resume")
+        return
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise cfgmod.ConfigError(
+            f"option 'run_dir': {str(run_dir)!r} exists and is not empty; allowed: a new or "
+            f"empty directory, or resume it with --resume {run_dir}")
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".write_test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as err:
+        raise cfgmod.ConfigError(f"option 'run_dir': cannot write to {str(run_dir)!r} "
+                                 f"({err.strerror}); allowed: a writable directory") from err
+    atomic_write_bytes(stored, cfgmod.toml_text(cfg).encode())

@@ -1,21 +1,18 @@
-"""Where a WOA iteration's whale trainings run: here (local) or as Ray tasks (ray).
+"""The ``ray`` executor: a WOA iteration's whales as Ray tasks.
 
-- ``local``: the whole iteration is one jitted program in this process
-  (`Experiment.train`: chunked, checkpointed, resumable mid-training).
-- ``ray``: the iteration's whales are split into contiguous chunks; each chunk is one Ray
-  task that trains its whales as one jitted program on a worker. A whale gets the same key
-  as under ``local`` (the population key split into one key per whale, exactly as
-  `ddpg_jax`'s trainer splits it) and the whales of a population never interact. On the JAX
-  backend the training program computes the whales in lane groups (``lane_group``, by
-  default 1 on a CPU): a whale's numerics depend only on its group, so chunks that start at
-  multiples of the group size (the default chunking rounds to them) give results bitwise
-  equal to ``local`` on the CPU (tested). Other chunks are other programs (XLA's CPU code
-  depends on the vmapped batch width: vectorised sums, FMA contraction): they start equal up
-  to float rounding, but training amplifies it into a different, equally valid training
-  (docs/notes/issue-7.md); a given chunk size is itself reproducible (bitwise from run to
-  run, and after retries and resumes). On the TORCS backend a task
-  builds its own batched env on the worker, so its whales drive TORCS instances on the
-  worker's node. The WOA state stays on the driver.
+The iteration's whales are split into contiguous chunks; each chunk is one Ray task that
+trains its whales as one jitted program on a worker. A whale gets the same key as under
+``local`` (the population key split into one key per whale, exactly as `ddpg_jax`'s trainer
+splits it) and the whales of a population never interact. On the JAX backend the training
+program computes the whales in lane groups (``lane_group``, by default 1 on a CPU): a
+whale's numerics depend only on its group, so chunks that start at multiples of the group
+size (the default chunking rounds to them) give results bitwise equal to ``local`` on the
+CPU (tested). Other chunks are other programs (XLA's CPU code depends on the vmapped batch
+width: vectorised sums, FMA contraction): they start equal up to float rounding, but
+training amplifies it into a different, equally valid training (docs/notes/issue-7.md); a
+given chunk size is itself reproducible (bitwise from run to run, and after retries and
+resumes). On the TORCS backend a task builds its own batched env on the worker, so its
+whales drive TORCS instances on the worker's node. The WOA state stays on the driver.
 
 Faults: a worker that dies mid-task has its task rerun by Ray (``max_retries``, bounded)
 with the same arguments (hyperparameters and keys); each whale's record carries the number
@@ -28,144 +25,42 @@ Ray is optional (``pip install ".[ray]"``); it is imported only by `RayExecutor`
 
 from __future__ import annotations
 
-import math
+import json
 import os
 import time
-from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
+import jax
 import numpy as np
 
-from woa_jax.config import ConfigError
+from woa_jax.experiment import config as cfgmod
+from woa_jax.experiment.backends import check_backend
+from woa_jax.experiment.executors.base import ExecutorError, Job
+from woa_jax.experiment.executors.chunks import (
+    balanced_chunk_size,
+    bitwise_chunking,
+    chunk_file,
+    chunk_slices,
+    merge_results,
+    take,
+    whale_keys,
+)
+from woa_jax.experiment.runstore import RESULTS_FILE, load_npz, save_npz
+from woa_jax.experiment.runtime import enable_compile_cache
+from woa_jax.experiment.training import (
+    Engine,
+    Hooks,
+    Interrupted,
+    budget_fractions,
+    hparams,
+    lane_group,
+)
 
-EXECUTORS = ("local", "ray")
-# Bitwise equality with the local executor needs the same compiled program: XLA's CPU
-# codegen depends on the population size (vectorisation of row sums, FMA contraction), so a
-# chunk smaller than the population computes each whale equal only up to float rounding.
 RAY_INSTALL = 'pip install ".[ray]"'
-HP_ORDER = ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")
-
-
-class ExecutorError(ConfigError):
-    """The executor cannot run here (Ray missing, bad option); the message names the fix."""
-
-
-class Executor(Protocol):
-    """Trains one WOA iteration's whales for an `Experiment` and returns their fitness."""
-
-    def fitness(self, exp: Any, key: Any, values: Mapping[str, np.ndarray]) -> np.ndarray:
-        """Train the whales of `values` (arrays [N]) with `key`; accumulated rewards f64[N]."""
-        ...
-
-    def close(self) -> None:
-        """Release what the executor holds."""
-        ...
-
 
 # ------------------------------------------------------------------------------------------
-# pure helpers (shared by both executors and the tests)
-# ------------------------------------------------------------------------------------------
-
-
-def whale_keys(key: Any, n: int) -> np.ndarray:
-    """The n per-whale raw keys (uint32 [n, 2]) that `ddpg_jax`'s trainer derives from `key`.
-
-    One key is split into n (as `Trainer.init` does); a batch of n keys is returned as is.
-    """
-    import jax
-    import jax.numpy as jnp
-
-    k = jnp.asarray(key) if not isinstance(key, jax.Array) else key
-    if jnp.issubdtype(k.dtype, jax.dtypes.prng_key):
-        k = jax.random.key_data(k)
-    if k.ndim == 1:
-        k = jax.random.split(k, n)
-    if k.shape != (n, 2):
-        raise ValueError(f"key: expected one PRNG key or {n} raw keys; got shape {k.shape}")
-    return np.asarray(k)
-
-
-def chunk_slices(n: int, chunk_size: int) -> list[slice]:
-    """Contiguous whale slices of at most chunk_size whales (the last one may be shorter)."""
-    if chunk_size < 1:
-        raise ExecutorError(f"option 'chunk_size': must be >= 1, got {chunk_size}")
-    return [slice(i, min(i + chunk_size, n)) for i in range(0, n, chunk_size)]
-
-
-def balanced_chunk_size(n: int, workers: int, lane_group: int | None = None) -> int:
-    """One chunk per worker (ceil(n / workers)), rounded up to a whole number of lane groups."""
-    size = max(1, math.ceil(n / max(int(workers), 1)))
-    return size if lane_group is None else math.ceil(size / lane_group) * lane_group
-
-
-def bitwise_chunking(n: int, slices: list[slice], lane_group: int | None) -> bool:
-    """True when chunking n whales into `slices` is bitwise the local executor.
-
-    With lane groups of k a whale's numerics depend only on its group, so any chunks that
-    start at multiples of k qualify; without groups only one chunk of all n does.
-    """
-    if len(slices) == 1 and slices[0].stop - slices[0].start == n:
-        return True
-    return lane_group is not None and all(sl.start % lane_group == 0 for sl in slices)
-
-
-def take(values: Mapping[str, Any], sl: slice) -> dict[str, np.ndarray]:
-    """The whales `sl` of a dict of per-whale arrays."""
-    return {k: np.asarray(v)[sl] for k, v in values.items()}
-
-
-def merge_results(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    """Concatenate per-chunk results (whale axis first) in chunk order."""
-    keys = list(parts[0])
-    for p in parts[1:]:
-        if list(p) != keys:
-            raise ValueError(f"chunk results differ in their fields: {list(p)} vs {keys}")
-    return {k: np.concatenate([np.asarray(p[k]) for p in parts]) for k in keys}
-
-
-def chunk_file(work_dir: Path, sl: slice) -> Path:
-    """Where a finished chunk's results are kept (whales start..stop-1)."""
-    return work_dir / f"chunk_{sl.start:04d}-{sl.stop:04d}.npz"
-
-
-def save_npz(path: Path, d: Mapping[str, np.ndarray]) -> None:
-    """Write a dict of arrays as .npz atomically."""
-    import io
-
-    from woa_jax.rundir import atomic_write_bytes
-
-    buf = io.BytesIO()
-    np.savez(buf, **{k: np.asarray(v) for k, v in d.items()})
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def load_npz(path: Path) -> dict[str, np.ndarray]:
-    """Read a dict of arrays from .npz."""
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
-
-
-# ------------------------------------------------------------------------------------------
-# local: today's path (one vmapped program per iteration, in this process)
-# ------------------------------------------------------------------------------------------
-
-
-class LocalExecutor:
-    """The iteration's whales as one vmapped program in this process (the default)."""
-
-    name = "local"
-
-    def fitness(self, exp: Any, key: Any, values: Mapping[str, np.ndarray]) -> np.ndarray:
-        """See `Executor.fitness`; `Experiment.train_whales` does the work."""
-        return exp.train_whales(key, values)
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-
-# ------------------------------------------------------------------------------------------
-# ray: the worker side
+# the worker side
 # ------------------------------------------------------------------------------------------
 
 _WORKER_ENGINES: dict[str, Any] = {}  # per worker process: config json -> Engine
@@ -173,17 +68,12 @@ _WORKER_ENGINES: dict[str, Any] = {}  # per worker process: config json -> Engin
 
 def _worker_trainer(cfg_dict: dict[str, Any], n: int, max_batch: int) -> Any:
     """The (cached) population trainer of n whales for this config, on this worker."""
-    import json
-
-    from woa_jax import config as cfgmod
-    from woa_jax import experiment
-
     tag = json.dumps(cfg_dict, sort_keys=True)
     if tag not in _WORKER_ENGINES:
         cfg = cfgmod.from_dict(cfg_dict)
-        experiment.check_backend(cfg.backend)  # TORCS and the robot on this node
-        experiment.enable_compile_cache(None)
-        _WORKER_ENGINES[tag] = experiment.Engine(cfg)
+        check_backend(cfg.backend)  # TORCS and the robot on this node
+        enable_compile_cache(None)
+        _WORKER_ENGINES[tag] = Engine(cfg)
     return _WORKER_ENGINES[tag].trainer(n, max_batch)
 
 
@@ -205,8 +95,6 @@ def train_chunk(cfg_dict: dict[str, Any], keys: np.ndarray, values: dict[str, np
       The trainer's per-whale results plus ``retries`` (int32 [n]: reruns of this task)
       and ``task_s`` (f64 [n]: the task's wall time on the worker, trainer build included).
     """
-    import ddpg_jax
-
     attempt = 0
     if tracker is not None:
         import ray
@@ -218,16 +106,12 @@ def train_chunk(cfg_dict: dict[str, Any], keys: np.ndarray, values: dict[str, np
     t0 = time.monotonic()
     n = int(np.asarray(keys).shape[0])
     trainer = _worker_trainer(cfg_dict, n, max_batch)
-    hp = ddpg_jax.HParams.create(*(np.asarray(values[k]) for k in HP_ORDER))
-    state = trainer.init(np.asarray(keys), hp)
-    budget = float(cfg_dict["total_steps"] or cfg_dict["episodes"])
+    state = trainer.init(np.asarray(keys), hparams(values))
+    cfg = cfgmod.from_dict(cfg_dict)
     while not trainer.is_done(state):
         state = trainer.run_chunk(state)
         if tracker is not None:
-            p = trainer.progress(state)
-            units = p["steps"] if cfg_dict["total_steps"] else p["episodes"]
-            frac = np.where(p["finished"] | p["diverged"], 1.0, np.minimum(units / budget, 1.0))
-            tracker.report.remote(name, frac.tolist())
+            tracker.report.remote(name, budget_fractions(cfg, trainer.progress(state)).tolist())
     res = trainer.results(state)
     res["retries"] = np.full(n, attempt, np.int32)
     res["task_s"] = np.full(n, time.monotonic() - t0, np.float64)
@@ -258,7 +142,7 @@ class Tracker:
 
 
 # ------------------------------------------------------------------------------------------
-# ray: the driver side
+# the driver side
 # ------------------------------------------------------------------------------------------
 
 
@@ -277,14 +161,9 @@ def import_ray() -> Any:
 def worker_env() -> dict[str, str]:
     """Environment variables the Ray workers need to compute what this process computes."""
     env = {}
-    try:
-        import jax
-
-        cache = jax.config.jax_compilation_cache_dir  # this process's (e.g. --compile-cache)
-        if cache:
-            env["WOA_JAX_COMPILE_CACHE"] = str(cache)
-    except (ImportError, AttributeError):
-        pass
+    cache = getattr(jax.config, "jax_compilation_cache_dir", None)  # e.g. --compile-cache
+    if cache:
+        env["WOA_JAX_COMPILE_CACHE"] = str(cache)
     for k in ("XLA_FLAGS", "WOA_JAX_COMPILE_CACHE", "JAX_ENABLE_X64", "JAX_PLATFORMS",
               "WOA_TORCS_HOST_CALL"):
         if k in os.environ:
@@ -357,65 +236,52 @@ class RayExecutor:
         self._started, self._task, self._tracker = False, None, None
 
     # ---- one iteration ---------------------------------------------------------------------
-    def fitness(self, exp: Any, key: Any, values: Mapping[str, np.ndarray]) -> np.ndarray:
-        """See `Executor.fitness`: chunks as Ray tasks, results streamed back in order."""
-        from woa_jax import experiment
+    def run(self, job: Job, hooks: Hooks) -> dict[str, np.ndarray]:
+        """See `Executor.run`: chunks as Ray tasks, results streamed back in order.
 
-        n = int(np.asarray(values[HP_ORDER[0]]).shape[0])
-        eid = experiment.eval_id(key, values)
-        work = exp.run_dir / "evals" / eid
-        res_file = work / "results.npz"
+        Writes ``results.npz`` into the job's work dir, then drops the chunks' files.
+        """
         t0 = time.monotonic()
-        if res_file.exists():
-            res = load_npz(res_file)
-            exp.progress.add_done(n)
-        else:
-            res = self._train(exp, key, values, n, work)
-            save_npz(res_file, res)
-            for p in work.glob("chunk_*.npz"):
-                p.unlink()
-            exp.progress.add_done(n)
-        exp._add_time("search_s", time.monotonic() - t0)
-        exp._last_eval = (eid, values, res)
-        return np.asarray(res["fitness"], np.float64)
+        res = self._train(job, hooks)
+        save_npz(job.work_dir / RESULTS_FILE, res)
+        for p in job.work_dir.glob("chunk_*.npz"):
+            p.unlink()
+        hooks.spent(time.monotonic() - t0)
+        return res
 
-    def _train(self, exp: Any, key: Any, values: Mapping[str, np.ndarray], n: int,
-               work: Path) -> dict[str, np.ndarray]:
-        from woa_jax import experiment
-
+    def _train(self, job: Job, hooks: Hooks) -> dict[str, np.ndarray]:
         ray = self.ray
         self.connect()
-        group = experiment.lane_group(exp.cfg)
+        n, work = job.n, job.work_dir
+        group = lane_group(job.cfg)
         size = self.chunk_size or balanced_chunk_size(n, self.workers(), group)
         slices = chunk_slices(n, size)
         if not bitwise_chunking(n, slices, group) and not self._warned:
             self._warned = True
             fix = (f"a multiple of lane_group={group}" if group is not None
                    else f"{n} (one task per iteration)")
-            exp.progress.message(
+            hooks.message(
                 f"ray executor: {len(slices)} chunks of <= {size} of {n} whales: reproducible "
                 "for this chunk size, but not bitwise the local executor (XLA's CPU code "
                 "depends on how many whales share a vmapped batch; training amplifies the "
                 f"rounding); --ray-chunk-size {fix} is bitwise local; keep the chunk size on "
                 "--resume")
-        keys = whale_keys(key, n)
-        cfg_dict = exp.cfg.to_dict()
-        max_batch = exp._search_max_batch()
+        keys = whale_keys(job.key, n)
+        cfg_dict = job.cfg.to_dict()
         parts: dict[int, dict[str, np.ndarray]] = {}
         pending: dict[Any, int] = {}
         task = self._task.options(max_retries=self.max_retries, retry_exceptions=False,
                                   num_cpus=self.cpus_per_task)
+        names = {i: f"{eid_short(work)}-w{sl.start}-{sl.stop - 1}" for i, sl in
+                 enumerate(slices)}
         for i, sl in enumerate(slices):
             f = chunk_file(work, sl)
             if f.exists():
                 parts[i] = load_npz(f)  # finished before a driver restart
                 continue
-            name = f"{eid_short(work)}-w{sl.start}-{sl.stop - 1}"
-            ref = task.remote(cfg_dict, keys[sl], take(values, sl), max_batch, name,
-                              self._tracker, self.pid_dir, self.hold_s)
+            ref = task.remote(cfg_dict, keys[sl], take(job.values, sl), job.max_batch,
+                              names[i], self._tracker, self.pid_dir, self.hold_s)
             pending[ref] = i
-        names = {i: f"{eid_short(work)}-w{sl.start}-{sl.stop - 1}" for i, sl in
-                 enumerate(slices)}
         try:
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1, timeout=self.poll_s)
@@ -423,9 +289,9 @@ class RayExecutor:
                     i = pending.pop(ref)
                     parts[i] = self._get(ref, slices[i])
                     save_npz(chunk_file(work, slices[i]), parts[i])
-                self._show_progress(exp, slices, parts, names)
-                if exp.stop_requested and pending:
-                    raise experiment_interrupted(work)
+                self._show_progress(hooks, slices, parts, names)
+                if pending and hooks.stop():
+                    raise Interrupted(f"stopped during search; finished chunks kept in {work}")
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)
@@ -441,7 +307,8 @@ class RayExecutor:
                 "that finished are kept: fix the cause and rerun with --resume RUN_DIR"
             ) from err
 
-    def _show_progress(self, exp: Any, slices: list[slice], parts: dict, names: dict) -> None:
+    def _show_progress(self, hooks: Hooks, slices: list[slice], parts: dict,
+                       names: dict) -> None:
         try:
             snap = self.ray.get(self._tracker.snapshot.remote(), timeout=5)
         except Exception:  # noqa: BLE001  (progress is best-effort display)
@@ -451,33 +318,9 @@ class RayExecutor:
             k = sl.stop - sl.start
             got = snap.get(names[i]) or []
             fr += [1.0] * k if i in parts else (got if len(got) == k else [0.0] * k)
-        exp.progress.update(np.asarray(fr))
+        hooks.progress(np.asarray(fr))
 
 
 def eid_short(work: Path) -> str:
     """The first 8 characters of an evaluation's id (its work dir's name)."""
     return work.name[:8]
-
-
-def experiment_interrupted(work: Path) -> Exception:
-    """The experiment's Interrupted error (finished chunks are kept in `work`)."""
-    from woa_jax.experiment import Interrupted
-
-    return Interrupted(f"stopped during search; finished chunks kept in {work}")
-
-
-def make_executor(name: str = "local", address: str | None = None, chunk_size: int = 0,
-                  max_retries: int = 3, cpus_per_task: float = 1.0) -> Executor:
-    """The executor called `name` (local | ray), with its options; clear errors otherwise."""
-    if name == "local":
-        return LocalExecutor()
-    if name == "ray":
-        return RayExecutor(address=address, chunk_size=chunk_size, max_retries=max_retries,
-                           cpus_per_task=cpus_per_task)
-    raise ExecutorError(f"option 'executor': {name!r} is not allowed; allowed: "
-                        f"{', '.join(EXECUTORS)}")
-
-
-__all__ = ["EXECUTORS", "Executor", "ExecutorError", "LocalExecutor", "RayExecutor",
-           "Tracker", "chunk_slices", "make_executor", "merge_results", "train_chunk",
-           "whale_keys"]

@@ -13,7 +13,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from woa_jax.report import HP_LABELS, HP_NAMES, REFERENCE_HP, SETS  # noqa: E402
+from ddpg_jax.config import HP_NAMES, REFERENCE_HP  # noqa: E402
+from woa_jax.experiment.hparams import HP_LABELS  # noqa: E402
+from woa_jax.experiment.reporting.report import SETS  # noqa: E402
 
 COLORS = {"optimised": "tab:blue", "reference": "tab:orange"}
 LOG_DIMS = ("actor_lr", "critic_lr", "tau")

@@ -13,18 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from woa_jax import stats
+from ddpg_jax.config import HP_NAMES, REFERENCE_HP
+from woa_jax.experiment import stats
+from woa_jax.experiment.hparams import HP_LABELS
 
-HP_NAMES = ("actor_lr", "critic_lr", "gamma", "tau", "batch_size")
-HP_LABELS = {
-    "actor_lr": "α_actor",
-    "critic_lr": "α_critic",
-    "gamma": "γ",
-    "tau": "τ",
-    "batch_size": "Batch size",
-}
-# Lillicrap et al. (2016), the paper's reference set (Table 5).
-REFERENCE_HP = {"actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": 0.99, "tau": 1e-3, "batch_size": 64}
 SETS = ("reference", "optimised")
 
 

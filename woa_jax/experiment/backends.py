@@ -1,0 +1,84 @@
+"""The env backends: the pure-JAX car (jaxsim) and real TORCS (torcs), as factories of
+batched envs, and the env options a run's config implies."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from woa_jax.experiment import config as cfgmod
+from woa_jax.experiment.config import ExperimentConfig
+
+EnvFactory = Callable[[str, int, int, str], tuple[Any, Any]]
+
+def jaxsim_env(track: str, max_steps: int, n: int, purpose: str,
+               random_start: bool = False, **rules: Any) -> tuple[Any, Any]:
+    """The pure-JAX car (sim_track), batched with vmap: (benv, env_params).
+
+    random_start: draw each episode's start from 64 points spread along the track
+    (default: the start line, as TORCS's practice race). rules: ``rules`` (a set of
+    sim_track.rules) and field overrides.
+    """
+    from ddpg_jax.env_api import vmap_env
+    from sim_track.env import SimTrackEnv
+
+    env = SimTrackEnv()
+    return vmap_env(env), env.default_params(track=track, max_steps=max_steps,
+                                             random_start=random_start, **rules)
+
+
+def torcs_env(track: str, max_steps: int, n: int, purpose: str, **rules: Any
+              ) -> tuple[Any, Any]:
+    """Real TORCS (torcs_bridge): n instances stepped as one batch: (benv, env_params)."""
+    import torcs_bridge
+
+    return torcs_bridge.make_batch_env(track=track, max_steps=max_steps, n=n, purpose=purpose,
+                                       **rules)
+
+
+def track_lengths(cfg: ExperimentConfig) -> dict[str, float]:
+    """Lap lengths (m) of the training and validation tracks (for "drove" in laps)."""
+    from sim_track.tracks import load_track
+
+    out = {}
+    for name in (cfg.train_track, cfg.val_track):
+        try:
+            out[name] = float(load_track(name).length)
+        except Exception:  # noqa: BLE001  (a track file the parser cannot read: no laps)
+            pass
+    return out
+
+
+def car_options(cfg: ExperimentConfig) -> dict[str, Any]:
+    """The env factories' car keywords of `cfg` (none at the defaults): every env of a run
+    gets them, and the saved agents record them."""
+    m = cfg.gear_down_margin_kmh
+    return {"gear_down_margin_kmh": m} if m else {}
+
+
+def env_rules(cfg: ExperimentConfig) -> dict[str, Any]:
+    """The env factories' episode-rule arguments of `cfg` (sim_track.rules)."""
+    out: dict[str, Any] = {"rules": cfg.episode_rules}
+    if cfg.no_progress_steps >= 0:
+        out["no_progress_steps"] = cfg.no_progress_steps
+    return out
+
+
+ENV_FACTORIES: dict[str, EnvFactory] = {"jaxsim": jaxsim_env, "torcs": torcs_env}
+
+
+def check_backend(name: str) -> None:
+    """Fail before training when a backend cannot run here (naming the fix)."""
+    if name != "torcs":
+        return
+    try:
+        import torcs_bridge
+    except ImportError as err:
+        raise cfgmod.ConfigError(f"option 'backend': torcs needs torcs_bridge ({err})") from err
+    try:
+        torcs_bridge.check_installed()
+    except Exception as err:
+        raise cfgmod.ConfigError(
+            f"option 'backend': TORCS or the project's robot is not installed ({err}); "
+            "run `python -m torcs_bridge.install` first, or use --backend jaxsim"
+        ) from err

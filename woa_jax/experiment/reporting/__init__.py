@@ -1,0 +1,1 @@
+"""The run's report: tables, records and report.md (`report`) and figures (`plots`)."""
