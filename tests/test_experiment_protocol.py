@@ -165,6 +165,29 @@ def test_fitness_is_cached_by_key_and_values(tmp_path):
     assert eng.chunks > n1
 
 
+def test_local_executor_runs_a_plain_job_and_reports_to_hooks(tmp_path):
+    """An executor needs no Experiment: a Job in, results out; progress and time to hooks."""
+    import jax
+
+    from woa_jax.experiment.executors import Job, LocalExecutor
+    from woa_jax.experiment.training import Hooks
+
+    cfg = _cfg()
+    vals = {"actor_lr": np.array([1e-3, 1e-4]), "critic_lr": np.array([1e-3, 1e-3]),
+            "gamma": np.array([0.9, 0.99]), "tau": np.array([1e-2, 1e-3]),
+            "batch_size": np.array([16, 32], np.int32)}
+    seen: dict = {"progress": [], "spent": []}
+    hooks = Hooks(progress=seen["progress"].append, spent=seen["spent"].append)
+    job = Job(cfg=cfg, key=jax.random.key(1), values=vals, max_batch=512,
+              work_dir=tmp_path / "job")
+    res = LocalExecutor(CountingEngine(cfg)).run(job, hooks)
+    assert res["fitness"] == pytest.approx([3 * H, 3 * H])
+    assert (tmp_path / "job" / "results.npz").exists()
+    assert seen["progress"][-1].tolist() == [1.0, 1.0] and sum(seen["spent"]) > 0
+    exp = experiment.Experiment(cfg, run_dir=tmp_path / "exp", engine=CountingEngine(cfg))
+    assert np.array_equal(exp.fitness(jax.random.key(1), vals), res["fitness"])
+
+
 @pytest.mark.filterwarnings("ignore::woa_jax.BoundWarning")
 def test_ready_made_fitness_with_optimize(tmp_path):
     from woa_jax import optimize
