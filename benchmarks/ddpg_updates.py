@@ -121,7 +121,7 @@ def fused_update(learner, batch, gamma, tau, batch_size, config):
 def make_jax(n: int, k: int, update=ddpg_update):
     """A jitted function doing k population updates of n whales (lax.scan)."""
     cfg = DDPGConfig(max_batch_size=BATCH, n_episodes=1)
-    hp = HParams.create([1e-4] * n, [1e-3] * n, [0.99] * n, [1e-3] * n, [BATCH] * n)
+    hp = HParams.reference(n, batch_size=[BATCH] * n)
     keys = jax.random.split(jax.random.PRNGKey(0), n + 1)
     learner = jax.jit(jax.vmap(learner_init, in_axes=(0, None, 0, 0, None)),
                       static_argnums=(1, 4))(keys[1:], OBS, hp.actor_lr, hp.critic_lr, cfg)

@@ -48,8 +48,7 @@ def whale_hparams(n: int, max_batch: int):
 
     from ddpg_jax import HParams
 
-    return HParams.create([1e-4] * n, [1e-3] * n, [0.99] * n, [1e-3] * n,
-                          np.linspace(32, max_batch, n).astype(int))
+    return HParams.reference(n, batch_size=np.linspace(32, max_batch, n).astype(int))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -44,10 +44,8 @@ HPARAMS = {
     # the reference set with a longer horizon (the wide space's gamma reaches 0.999): at
     # 0.99 what lies 2 s (100 steps) ahead weighs 0.37 and 10 s ahead 0.007; at 0.999, 0.90
     # and 0.61
-    "reference_gamma_0.995": dict(actor_lr=1e-4, critic_lr=1e-3, gamma=0.995, tau=1e-3,
-                                  batch_size=64),
-    "reference_gamma_0.999": dict(actor_lr=1e-4, critic_lr=1e-3, gamma=0.999, tau=1e-3,
-                                  batch_size=64),
+    "reference_gamma_0.995": dict(REFERENCE_HP, gamma=0.995),
+    "reference_gamma_0.999": dict(REFERENCE_HP, gamma=0.999),
 }
 TORCS_NOISE = dict(ou_theta=(0.6, 1.0, 1.0), ou_mu=(0.0, 0.5, -0.1), ou_sigma=(0.3, 0.1, 0.05))
 FLYING = {"flying_start_kmh": 150.0}  # sim_track.env.flying_starts

@@ -151,7 +151,7 @@ def run_workload(w: dict, paths: dict, rounds: int) -> dict:
     compile_s: dict[str, float] = {}
     for pop in w["populations"]:
         n = len(pop)
-        hp = HParams.create([1e-4] * n, [1e-3] * n, [0.99] * n, [1e-3] * n, pop)
+        hp = HParams.reference(n, batch_size=pop)
         states = {}
         for name, tr in trainers.items():
             t0 = time.perf_counter()
@@ -200,7 +200,7 @@ def process_worker(w: dict, buckets: tuple, pops: list[list[int]], rounds: int, 
     times = []
     for pop in pops:
         n = len(pop)
-        hp = HParams.create([1e-4] * n, [1e-3] * n, [0.99] * n, [1e-3] * n, pop)
+        hp = HParams.reference(n, batch_size=pop)
         st = tr.run_chunk(tr.init(jax.random.key(0), hp))
         while tr.progress(st)["updates"].min() == 0:
             st = tr.run_chunk(st)

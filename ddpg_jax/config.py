@@ -53,9 +53,13 @@ class HParams:
         return hp
 
     @classmethod
-    def reference(cls, n: int = 1) -> HParams:
-        """The paper's reference set (Lillicrap; Table 5), repeated for n whales."""
-        return cls.create(*([REFERENCE_HP[k]] * n for k in HP_NAMES))
+    def reference(cls, n: int = 1, batch_size: Any = None) -> HParams:
+        """The paper's reference set (Lillicrap; Table 5) for n whales; ``batch_size``
+        (ints [n]) replaces its 64."""
+        values = {k: [v] * n for k, v in REFERENCE_HP.items()}
+        if batch_size is not None:
+            values["batch_size"] = batch_size
+        return cls.create(**values)
 
     @property
     def n(self) -> int:

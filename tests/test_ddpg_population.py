@@ -224,7 +224,7 @@ def test_invalid_episodes_are_not_scored_and_are_driven_again(flag):
                      max_recorded_episodes=4)
     env = EveryOtherInvalid(flag=flag)
     tr = ddpg_jax.make_train(cfg, env, env.default_params())
-    hp = HParams.create([1e-4] * 2, [1e-3] * 2, [0.99] * 2, [1e-3] * 2, [8] * 2)
+    hp = HParams.reference(2, batch_size=[8, 8])
     state = tr.run(hp, jax.random.PRNGKey(0))
     res = tr.results(state)
     # 3 scored episodes of 5 steps each; with the flag, 3 more (invalid) were driven

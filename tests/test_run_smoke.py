@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from ddpg_jax import HP_NAMES
 from woa_jax.experiment import config as C
 
 # a compile cache shared by this session's subprocesses (results do not depend on it)
@@ -69,7 +70,7 @@ def test_json_loads_and_is_consistent(smoke):
     whales = json.loads((d / "whales.json").read_text())
     assert len(whales) == 2 and whales == result["records"]
     for w in whales:
-        assert set(w["hparams"]) == {"actor_lr", "critic_lr", "gamma", "tau", "batch_size"}
+        assert tuple(w["hparams"]) == HP_NAMES
         assert w["status"] in ("ok", "diverged")
         assert len(w["episode_reward"]) == w["episodes"] == len(w["episode_steps"])
         assert sum(w["episode_steps"]) == w["env_steps"]

@@ -262,7 +262,7 @@ def test_scr_mode_invalid_episodes_are_not_scored_by_the_trainer():
                          max_batch_size=8, warmup_steps=8, n_episodes=2, max_episode_steps=40,
                          chunk_steps=100)
         tr = ddpg_jax.make_train(cfg, benv, params)
-        hp = HParams.create([1e-4], [1e-3], [0.99], [1e-3], [8])
+        hp = HParams.reference(1, batch_size=[8])
         state = tr.run(hp, jax.random.PRNGKey(0))
         res, prog = tr.results(state), tr.progress(state)
         k = int(prog["episodes"][0])  # scored episodes
