@@ -6,10 +6,15 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import torcs_bridge
+from ddpg_jax.env_api import vmap_env
+from sim_track.env import SimTrackEnv
+from sim_track.tracks import load_track
 from woa_jax.experiment import config as cfgmod
 from woa_jax.experiment.config import ExperimentConfig
 
 EnvFactory = Callable[[str, int, int, str], tuple[Any, Any]]
+
 
 def jaxsim_env(track: str, max_steps: int, n: int, purpose: str,
                random_start: bool = False, **rules: Any) -> tuple[Any, Any]:
@@ -19,9 +24,6 @@ def jaxsim_env(track: str, max_steps: int, n: int, purpose: str,
     (default: the start line, as TORCS's practice race). rules: ``rules`` (a set of
     sim_track.rules) and field overrides.
     """
-    from ddpg_jax.env_api import vmap_env
-    from sim_track.env import SimTrackEnv
-
     env = SimTrackEnv()
     return vmap_env(env), env.default_params(track=track, max_steps=max_steps,
                                              random_start=random_start, **rules)
@@ -30,16 +32,12 @@ def jaxsim_env(track: str, max_steps: int, n: int, purpose: str,
 def torcs_env(track: str, max_steps: int, n: int, purpose: str, **rules: Any
               ) -> tuple[Any, Any]:
     """Real TORCS (torcs_bridge): n instances stepped as one batch: (benv, env_params)."""
-    import torcs_bridge
-
     return torcs_bridge.make_batch_env(track=track, max_steps=max_steps, n=n, purpose=purpose,
                                        **rules)
 
 
 def track_lengths(cfg: ExperimentConfig) -> dict[str, float]:
     """Lap lengths (m) of the training and validation tracks (for "drove" in laps)."""
-    from sim_track.tracks import load_track
-
     out = {}
     for name in (cfg.train_track, cfg.val_track):
         try:
@@ -71,10 +69,6 @@ def check_backend(name: str) -> None:
     """Fail before training when a backend cannot run here (naming the fix)."""
     if name != "torcs":
         return
-    try:
-        import torcs_bridge
-    except ImportError as err:
-        raise cfgmod.ConfigError(f"option 'backend': torcs needs torcs_bridge ({err})") from err
     try:
         torcs_bridge.check_installed()
     except Exception as err:
