@@ -15,9 +15,10 @@ import pytest
 
 from ddpg_jax.env_api import vmap_env
 from ddpg_jax.probe_envs import CountdownEnv
-from woa_jax import config as C
 from woa_jax import experiment
-from woa_jax import space as sp
+from woa_jax.experiment import config as C
+from woa_jax.experiment import runstore
+from woa_jax.experiment.hparams import search_space
 
 H = 8  # probe episode length
 
@@ -111,7 +112,7 @@ def test_known_answers(full_run):
     assert result["final"]["reference"]["hparams"]["batch_size"] == 64
     best = result["search"]["best_values"]
     assert result["final"]["optimised"]["hparams"]["batch_size"] == best["batch_size"]
-    sp.preset("wide").bounds_check(best)
+    search_space("wide").bounds_check(best)
     for name in ("report.md", "table5.md", "table6.csv", "whales.json", "fig7_validation.png",
                  "config.toml", "result.json", "final/actors.msgpack",
                  "final/agents.agent.msgpack"):
@@ -164,13 +165,36 @@ def test_fitness_is_cached_by_key_and_values(tmp_path):
     assert eng.chunks > n1
 
 
+def test_local_executor_runs_a_plain_job_and_reports_to_hooks(tmp_path):
+    """An executor needs no Experiment: a Job in, results out; progress and time to hooks."""
+    import jax
+
+    from woa_jax.experiment.executors import Job, LocalExecutor
+    from woa_jax.experiment.training import Hooks
+
+    cfg = _cfg()
+    vals = {"actor_lr": np.array([1e-3, 1e-4]), "critic_lr": np.array([1e-3, 1e-3]),
+            "gamma": np.array([0.9, 0.99]), "tau": np.array([1e-2, 1e-3]),
+            "batch_size": np.array([16, 32], np.int32)}
+    seen: dict = {"progress": [], "spent": []}
+    hooks = Hooks(progress=seen["progress"].append, spent=seen["spent"].append)
+    job = Job(cfg=cfg, key=jax.random.key(1), values=vals, max_batch=512,
+              work_dir=tmp_path / "job")
+    res = LocalExecutor(CountingEngine(cfg)).run(job, hooks)
+    assert res["fitness"] == pytest.approx([3 * H, 3 * H])
+    assert (tmp_path / "job" / "results.npz").exists()
+    assert seen["progress"][-1].tolist() == [1.0, 1.0] and sum(seen["spent"]) > 0
+    exp = experiment.Experiment(cfg, run_dir=tmp_path / "exp", engine=CountingEngine(cfg))
+    assert np.array_equal(exp.fitness(jax.random.key(1), vals), res["fitness"])
+
+
 @pytest.mark.filterwarnings("ignore::woa_jax.BoundWarning")
 def test_ready_made_fitness_with_optimize(tmp_path):
     from woa_jax import optimize
 
     cfg = _cfg()
     fit = experiment.make_ddpg_fitness(cfg, tmp_path, engine=CountingEngine(cfg))
-    res = optimize(fit, sp.preset("wide"), n_whales=2, n_iterations=1, seed=3,
+    res = optimize(fit, search_space("wide"), n_whales=2, n_iterations=1, seed=3,
                    backend="host", fitness_with_key=True)
     assert res.n_evaluations == 2 and res.best_fitness == pytest.approx(3 * H)
 
@@ -178,18 +202,18 @@ def test_ready_made_fitness_with_optimize(tmp_path):
 def test_run_dir_checks(full_run, tmp_path):
     d = full_run[0]
     with pytest.raises(C.ConfigError, match="'run_dir'.*not empty.*--resume"):
-        experiment.prepare_run_dir(d, _cfg(), resume=False)
+        runstore.prepare_run_dir(d, _cfg(), resume=False)
     with pytest.raises(C.ConfigError, match=r"differs.*in seed \(seed: stored 0, now 5\)"):
-        experiment.prepare_run_dir(d, _cfg(seed=5), resume=True)
+        runstore.prepare_run_dir(d, _cfg(seed=5), resume=True)
     with pytest.raises(C.ConfigError, match="'resume'.*holds no config.toml"):
-        experiment.prepare_run_dir(tmp_path / "empty", _cfg(), resume=True)
+        runstore.prepare_run_dir(tmp_path / "empty", _cfg(), resume=True)
     if os.geteuid() != 0:
         ro = tmp_path / "ro"
         ro.mkdir()
         ro.chmod(0o500)
         try:
             with pytest.raises(C.ConfigError, match="'run_dir': cannot write"):
-                experiment.prepare_run_dir(ro / "run", _cfg(), resume=False)
+                runstore.prepare_run_dir(ro / "run", _cfg(), resume=False)
         finally:
             ro.chmod(0o700)
 

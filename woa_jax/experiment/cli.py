@@ -1,0 +1,302 @@
+"""`python -m woa_jax.run`: the paper's experiment end to end (tune, validate, report, resume).
+
+WOA searches DDPG's five hyperparameters (fitness: a whale's accumulated training reward on
+the training track); the best whale's and the reference (Lillicrap) hyperparameters then
+train fresh agents over several seeds, validated greedily on the validation track; the run
+directory receives Tables 5 and 6, Figs. 4, 5 and 7, the WOA convergence and whale
+positions, every whale's record, and report.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import signal
+import sys
+import time
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from sim_track.tracks import load_track
+from woa_jax.experiment import config as cfgmod
+from woa_jax.experiment.backends import check_backend
+from woa_jax.experiment.calibration import calibrate, estimate
+from woa_jax.experiment.config import HELP, ConfigError, ExperimentConfig
+from woa_jax.experiment.executors import EXECUTORS, make_executor
+from woa_jax.experiment.hparams import SPACES
+from woa_jax.experiment.presets import PRESET_NAMES, PRESETS
+from woa_jax.experiment.reporting import report
+from woa_jax.experiment.runstore import SEARCH_FILE
+from woa_jax.experiment.runtime import deterministic_cpu, enable_compile_cache
+from woa_jax.experiment.stages import Experiment
+from woa_jax.experiment.training import Engine, Interrupted, ddpg_config
+from woa_jax.optimizers import OPTIMIZERS
+
+# flag name -> config field (flags are the field names with dashes, except these)
+ALIASES = {"n_whales": "whales", "n_iterations": "iterations", "n_seeds": "seeds"}
+
+EPILOG = """presets:
+  smoke   plumbing check, every artefact in < 2 min on a 2-core CPU: 2 whales x 1 iteration,
+          3 episodes of <= 100 steps, tiny 32-unit networks (not Table 3), 1 seed.
+  quick   the default: real learning in well under an hour on a 2-core CPU (budget picked
+          from measured throughput; see docs/notes/issue-5.md): {quick}
+  paper   Section 5.2: 8 whales x 10 iterations, 2000 episodes of <= 100,000 steps, Table 3
+          networks (300/300, 600/600), 100,000-transition buffer; validation 10 episodes of
+          <= 10,000 steps. Meant for a GPU or a cluster.
+  Precedence: preset < --config FILE.toml < flags. The resolved config is written to
+  RUN_DIR/config.toml (reusable with --config).
+
+resume:
+  python -m woa_jax.run --resume RUN_DIR      continues a run killed at any moment from its
+  last checkpoint (WOA iteration, training chunk) and ends bitwise equal (CPU) to an
+  uninterrupted run; options that change results must match the stored config (the
+  differing keys are named). Ctrl-C stops cleanly after the current chunk, with a checkpoint.
+
+cluster (Ray, optional: pip install ".[ray]"):
+  --executor ray runs each WOA iteration's whales as Ray tasks (chunks of whales, one
+  vmapped program each); --ray-address auto joins the cluster of `ray start`. Pass the same
+  executor options again with --resume. See README.md, "Run on a cluster".
+
+outputs (RUN_DIR): report.md, table5.md/.csv, table6.md/.csv, fig4_train_reward.png,
+  fig5_train_steps.png, fig7_validation.png, convergence.png, whale_positions.png,
+  whales.json/.csv, result.json, config.toml, plus checkpoints (woa/, evals/, final/).
+"""
+
+
+def _show(v: Any) -> str:
+    return ",".join(map(str, v)) if isinstance(v, tuple) else str(v)
+
+
+def _flag(field: str) -> str:
+    return "--" + ALIASES.get(field, field).replace("_", "-")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The CLI parser; every ExperimentConfig field is a flag (default: unset)."""
+    q = PRESETS["quick"]
+    quick = (f"{q['n_whales']} whales x {q['n_iterations']} iterations, "
+             + (f"{q['total_steps']} steps per whale" if q.get("total_steps")
+                else f"{q['episodes']} episodes of <= {q['max_steps']} steps")
+             + f", networks {q['actor_hidden']}/{q['critic_hidden']}, {q['n_seeds']} seeds")
+    p = argparse.ArgumentParser(
+        prog="python -m woa_jax.run",
+        description=__doc__.split("\n\n")[1] if "\n\n" in __doc__ else __doc__,
+        epilog=EPILOG.format(quick=quick),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--config", metavar="FILE.toml",
+                   help="TOML file of options: keys are the config names (as in a run's "
+                        "config.toml: the flags with underscores, and n_whales, n_iterations, "
+                        "n_seeds for --whales, --iterations, --seeds), plus a [ddpg] table "
+                        "of ddpg_jax.DDPGConfig fields")
+    p.add_argument("--resume", metavar="RUN_DIR", help="resume the run in RUN_DIR")
+    p.add_argument("--dry-run", action="store_true",
+                   help="validate the options, print the config and budget, and exit")
+    p.add_argument("--no-calibrate", action="store_true",
+                   help="skip the short timing calibration before the run")
+    p.add_argument("--ddpg", action="append", default=[], metavar="KEY=VALUE",
+                   help="set a ddpg_jax.DDPGConfig field (TOML value), e.g. --ddpg ou_dt=0.5")
+    for f in cfgmod.FIELD_NAMES:
+        if f in ("ddpg", "progress"):
+            continue
+        default = getattr(ExperimentConfig(), f)
+        kw: dict[str, Any] = {"dest": f, "default": None, "help": HELP.get(f, "")}
+        if f in PRESETS["quick"]:
+            kw["help"] += " [" + ", ".join(
+                f"{n}: {_show(PRESETS[n].get(f, default))}" for n in PRESETS) + "]"
+        if f == "preset":
+            kw["choices"] = PRESET_NAMES
+        elif f in ("backend", "validate_backend"):
+            kw["choices"] = cfgmod.BACKENDS
+        elif f == "space":
+            kw["choices"] = SPACES
+        elif f == "noise":
+            kw["choices"] = cfgmod.NOISES
+        elif f == "warmup_actions":
+            kw["choices"] = cfgmod.WARMUP_ACTIONS
+        elif f == "optimizer":
+            kw["choices"] = OPTIMIZERS
+        elif isinstance(default, bool):
+            kw.update(action="store_const", const=True)
+        elif isinstance(default, int):
+            kw.update(type=int, metavar="N")
+        elif isinstance(default, float):
+            kw.update(type=float, metavar="X")
+        elif isinstance(default, tuple):
+            kw["metavar"] = "W,W"
+        elif f.endswith("track"):
+            kw["metavar"] = "TRACK"
+        p.add_argument(_flag(f), **kw)
+    p.add_argument("--compile-cache", metavar="DIR", default=None,
+                   help="JAX persistent compilation cache (default $WOA_JAX_COMPILE_CACHE or "
+                        "~/.cache/woa_jax/xla; 'off' to disable): later runs and resumes skip "
+                        "most of the compile time; results are unchanged")
+    p.add_argument("--no-progress", dest="progress", action="store_const", const=False,
+                   default=None, help="no live progress display (log lines only)")
+    add_executor_args(p)
+    return p
+
+
+def add_executor_args(p: argparse.ArgumentParser) -> None:
+    """--executor and the Ray options (they do not change results)."""
+    p.add_argument("--executor", choices=EXECUTORS, default="local",
+                   help="where the search's trainings run: local (one vmapped program per "
+                        "iteration, default) | ray (chunks of whales as Ray tasks)")
+    p.add_argument("--ray-address", metavar="auto|HOST:PORT", default=None,
+                   help="Ray cluster to join (default: start a local Ray on this machine)")
+    p.add_argument("--ray-chunk-size", type=int, metavar="N", default=0,
+                   help="whales per Ray task (default 0: one chunk per worker)")
+    p.add_argument("--ray-max-retries", type=int, metavar="N", default=3,
+                   help="reruns of a task whose worker died (default 3)")
+    p.add_argument("--ray-cpus-per-task", type=float, metavar="X", default=1.0,
+                   help="CPUs a Ray task reserves (default 1; TORCS: ~1 per whale of a chunk)")
+
+
+def _ddpg_overrides(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"option 'ddpg': expected KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = tomllib.loads(f"v = {v}")["v"]
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"option 'ddpg': {v!r} is not a TOML value (for {k})") from err
+    return out
+
+
+def config_from_args(args: argparse.Namespace) -> tuple[ExperimentConfig, bool]:
+    """Resolve preset, TOML file and flags (and the stored config on --resume)."""
+    flags = {f: getattr(args, f, None) for f in cfgmod.FIELD_NAMES if f != "ddpg"}
+    toml = cfgmod.load_toml(args.config) if args.config else {}
+    extra = _ddpg_overrides(args.ddpg)
+    if extra:
+        flags["ddpg"] = {**toml.get("ddpg", {}), **extra}
+    if not args.resume:
+        return cfgmod.resolve(None, toml, flags), False
+    run_dir = Path(args.resume)
+    stored_path = run_dir / "config.toml"
+    if not stored_path.is_file():
+        raise ConfigError(f"option 'resume': {str(run_dir)!r} holds no config.toml; allowed: "
+                          "a run directory made by python -m woa_jax.run")
+    stored = cfgmod.with_legacy_defaults(cfgmod.load_toml(stored_path))
+    if flags.get("run_dir") and Path(flags["run_dir"]) != run_dir:
+        raise ConfigError("option 'run_dir': differs from --resume; give only --resume RUN_DIR")
+    flags["run_dir"] = str(run_dir)
+    explicit_preset = flags.get("preset") or toml.get("preset")
+    base = {} if explicit_preset else stored
+    cfg = cfgmod.resolve(stored.get("preset"), base, toml, flags)
+    differ = cfgmod.diff(stored, cfg.to_dict())
+    if differ:
+        detail = "; ".join(f"{k}: stored {stored.get(k)!r}, requested {cfg.to_dict()[k]!r}"
+                           for k in differ)
+        raise ConfigError(f"option 'resume': the requested config differs from the stored one "
+                          f"in {', '.join(differ)} ({detail}); refusing to resume")
+    return cfg, True
+
+
+def preflight(cfg: ExperimentConfig) -> None:
+    """Checks that need the packages (backend installed, DDPGConfig fields, tracks)."""
+    check_backend(cfg.backend)
+    check_backend(cfg.resolved_validate_backend)
+    try:
+        ddpg_config(cfg, 512)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"option 'ddpg' (DDPGConfig): {err}") from err
+    for opt in ("train_track", "val_track"):
+        try:
+            load_track(getattr(cfg, opt))
+        except Exception as err:  # noqa: BLE001
+            raise ConfigError(f"option {opt!r}: cannot load track {getattr(cfg, opt)!r} "
+                              f"({err}); allowed: aalborg, alpine-1 or a TORCS track .xml") from err
+
+
+def _minutes(s: float) -> str:
+    return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min"
+
+
+def print_budget(cfg: ExperimentConfig, run_dir: Path, out: Any = None) -> None:
+    """The run's work in trainings, env steps and updates (upper bounds)."""
+    out = out or sys.stdout
+    b = cfgmod.budget(cfg)
+    per = (f"{cfg.total_steps} steps" if cfg.total_steps
+           else f"{cfg.episodes} episodes of <= {cfg.max_steps} steps")
+    print(f"woa_jax.run: preset {cfg.preset}, backend {cfg.backend}, run dir {run_dir}", file=out)
+    print(f"  trainings: {b['search_trainings']} in the search ({cfg.n_whales} whales x "
+          f"{cfg.n_iterations} iterations) + {b['final_trainings']} final (optimised and "
+          f"reference x {cfg.n_seeds} seeds) = {b['trainings']}, each {per}", file=out)
+    print(f"  env steps <= {b['train_env_steps_max']:,} in training + "
+          f"{b['val_env_steps_max']:,} in validation; agent updates <= {b['updates_max']:,}",
+          file=out)
+    print(f"  networks: actor {list(cfg.actor_hidden)}, critic {list(cfg.critic_hidden)}; "
+          f"buffer {cfg.buffer_size:,}; warm-up {cfg.warmup_steps} steps", file=out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point; returns the exit status (2: bad input, 130: interrupted)."""
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser().parse_args(argv)
+    enable_compile_cache(args.compile_cache)
+    try:
+        cfg, resume = config_from_args(args)
+        preflight(cfg)
+        engine = Engine(cfg)
+        executor = make_executor(args.executor, address=args.ray_address,
+                                 chunk_size=args.ray_chunk_size,
+                                 max_retries=args.ray_max_retries,
+                                 cpus_per_task=args.ray_cpus_per_task, engine=engine)
+        command = "python -m woa_jax.run " + shlex.join(argv)
+        exp = Experiment(cfg, engine=engine, command=command.strip(), executor=executor)
+        if args.dry_run:
+            print_budget(cfg, exp.run_dir)
+            print(cfgmod.toml_text(cfg))
+            return 0
+        exp.prepare(resume=resume)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print_budget(cfg, exp.run_dir)
+    if not args.no_calibrate and not (exp.run_dir / SEARCH_FILE).exists():
+        t0 = time.monotonic()
+        cal = calibrate(exp)
+        est = estimate(cfg, cal)
+        print(f"  calibration ({time.monotonic() - t0:.1f} s): compile {cal['compile_s']:.1f} s,"
+              f" {cal['pop_steps_per_s']:.0f} population steps/s ({cfg.n_whales} whales)")
+        print(f"  estimated time <= {_minutes(est['total_s'])} (search <= "
+              f"{_minutes(est['search_s'])}, final <= {_minutes(est['final_s'])}, validation "
+              f"~{_minutes(est['validation_s'])}, compiles ~{_minutes(est['compile_s'])}); "
+              "episodes that end early make it shorter", flush=True)
+    install_sigint(exp)
+    try:
+        result = exp.run()
+    except Interrupted as err:
+        print(f"\ninterrupted: {err}\nresume with: python -m woa_jax.run --resume {exp.run_dir}",
+              file=sys.stderr)
+        return 130
+    s = result["search"]
+    best = ", ".join(f"{k}={v:.4g}" for k, v in s["best_values"].items())
+    print(f"best whale: fitness {s['best_fitness']:.4g}; {best}")
+    print(report.verdict(result))
+    if s.get("warning"):
+        print(f"warning: {s['warning']}")
+    print(f"report: {exp.run_dir / 'report.md'}")
+    return 0
+
+
+def install_sigint(exp: Experiment) -> None:
+    """SIGINT sets exp.stop_requested (checkpoint after the chunk); a second one aborts."""
+
+    def handler(signum: int, frame: Any) -> None:
+        if exp.stop_requested:
+            raise KeyboardInterrupt
+        exp.stop_requested = True
+        print("\nSIGINT: stopping after the current chunk with a checkpoint "
+              "(press Ctrl-C again to abort)", file=sys.stderr, flush=True)
+
+    signal.signal(signal.SIGINT, handler)
+
+
+if __name__ == "__main__":
+    deterministic_cpu()
+    sys.exit(main())
