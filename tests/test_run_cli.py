@@ -144,3 +144,25 @@ def test_live_progress_display_shows_phase_whales_best_and_eta():
     out = buf.getvalue()
     for s in ("search (2 whales x 2 iterations)", "50%", "25%", "best fitness 12.5", "ETA"):
         assert s in out, s
+
+
+def test_the_woa_jax_console_command_runs_the_cli():
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = shutil.which("woa-jax") or str(Path(sys.executable).with_name("woa-jax"))
+    assert Path(exe).is_file(), "woa-jax not installed: pip install -e . creates it"
+    done = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and "--preset {smoke,quick,paper}" in done.stdout
+    bad = subprocess.run([exe, "--preset", "nope"], capture_output=True, text=True,
+                         timeout=120)
+    assert bad.returncode == 2 and "nope" in bad.stderr
+
+
+def test_every_package_is_marked_typed():
+    import importlib.resources
+
+    for pkg in ("woa_jax", "ddpg_jax", "sim_track", "torcs_bridge"):
+        assert importlib.resources.files(pkg).joinpath("py.typed").is_file(), pkg

@@ -1,11 +1,18 @@
-"""`python -m woa_jax.run`: the experiment's command line (`woa_jax.experiment.cli`)."""
+"""`python -m woa_jax.run` (or the `woa-jax` command): the experiment's command line
+(`woa_jax.experiment.cli`)."""
 
 import sys
 
 from woa_jax.experiment.runtime import deterministic_cpu
 
-if __name__ == "__main__":
+
+def console_main() -> int:
+    """Run the experiment's command line with the deterministic CPU flag set first."""
     deterministic_cpu()  # before JAX starts its backend (importing it does not)
     from woa_jax.experiment.cli import main
 
-    sys.exit(main())
+    return main()
+
+
+if __name__ == "__main__":
+    sys.exit(console_main())
