@@ -166,3 +166,39 @@ def test_every_package_is_marked_typed():
 
     for pkg in ("woa_jax", "ddpg_jax", "sim_track", "torcs_bridge"):
         assert importlib.resources.files(pkg).joinpath("py.typed").is_file(), pkg
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--ddpg", "nope=1"], ["unknown DDPGConfig field 'nope'", "allowed:", "ou_sigma"]),
+    (["--ddpg", "buffer_capacity=1000"], ["buffer_capacity is set by the option",
+                                          "'buffer_size'", "--buffer-size"]),
+    (["--ddpg", "noise=ou"], ["noise is set by the option 'noise'"]),
+    (["--ddpg", "ou_sigma=abc"], ["ou_sigma must be a list of numbers", "got 'abc'"]),
+    (["--ddpg", "brake_burst_steps=2.5"], ["brake_burst_steps must be an integer"]),
+    (["--ddpg", "ou_theta=[0.1,0.1,0.1]", "--steer-theta", "0"], ["'steer_theta'"]),
+])
+def test_ddpg_table_is_validated_like_every_option(argv, words, tmp_path, capsys):
+    rc, _, err = _main([*argv, "--run-dir", str(tmp_path / "run"), "--dry-run"], capsys)
+    assert rc == 2
+    for w in words:
+        assert w in err, (w, err)
+
+
+def test_ddpg_owned_fields_name_existing_options_and_a_free_field_passes(tmp_path, capsys):
+    for field_name, opt in C.DDPG_SET_BY_OPTIONS.items():
+        assert opt in C.FIELD_NAMES, (field_name, opt)
+    rc, out, err = _main(["--ddpg", "ou_sigma=[0.1,0.2,0.2]", "--run-dir",
+                          str(tmp_path / "run"), "--dry-run"], capsys)
+    assert rc == 0, err
+
+
+def test_ddpg_config_sets_exactly_the_owned_fields():
+    """training.ddpg_config builds the fields DDPG_SET_BY_OPTIONS lists (plus the noise's OU
+    constants), so the two cannot drift apart."""
+    import inspect
+
+    from woa_jax.experiment import training
+
+    src = inspect.getsource(training.ddpg_config)
+    for field_name in C.DDPG_SET_BY_OPTIONS:
+        assert f"{field_name}=" in src, field_name

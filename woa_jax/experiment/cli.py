@@ -162,7 +162,9 @@ def _ddpg_overrides(items: list[str]) -> dict[str, Any]:
         try:
             out[k.strip()] = tomllib.loads(f"v = {v}")["v"]
         except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"option 'ddpg': {v!r} is not a TOML value (for {k})") from err
+            if not v.strip().replace("_", "").replace("-", "").isalnum():
+                raise ConfigError(f"option 'ddpg': {v!r} is not a TOML value (for {k})") from err
+            out[k.strip()] = v.strip()  # a bare word: the string (checked against the field)
     return out
 
 

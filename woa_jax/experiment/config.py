@@ -320,6 +320,67 @@ def final_init_value(text: str) -> float | str:
     return v
 
 
+# DDPGConfig fields that top-level options set (`training.ddpg_config`): a [ddpg] entry for
+# one of them would override the option unseen, so it is refused, naming the option
+DDPG_SET_BY_OPTIONS = {
+    "actor_hidden": "actor_hidden", "critic_hidden": "critic_hidden",
+    "buffer_capacity": "buffer_size", "max_batch_size": "space",
+    "warmup_steps": "warmup_steps", "n_episodes": "episodes", "total_steps": "total_steps",
+    "max_episode_steps": "max_steps", "chunk_steps": "chunk_steps", "lane_group": "lane_group",
+    "batch_buckets": "batch_bucket_step", "noise": "noise", "explore_steps": "explore_steps",
+    "stochastic_brake": "stochastic_brake", "warmup_actions": "warmup_actions",
+    "brake_burst_rate": "brake_burst_rate", "reward_scale": "reward_scale",
+    "actor_preact_penalty": "actor_preact_penalty", "target_noise": "target_noise",
+    "twin_critics": "twin_critics", "policy_delay": "policy_delay", "n_step": "n_step",
+    "pedal_head": "pedal_head", "final_init": "final_init",
+}
+
+
+def _ddpg_kind(default: Any) -> tuple[str, Any]:
+    """(what a [ddpg] value must be, a check) for a DDPGConfig field with this default."""
+    num = lambda v: isinstance(v, int | float) and not isinstance(v, bool)  # noqa: E731
+    if default is None:
+        return "a list of numbers or null", lambda v: v is None or (
+            isinstance(v, list | tuple) and all(num(x) for x in v))
+    if isinstance(default, tuple):
+        if all(isinstance(x, str) for x in default):
+            return "a list of strings", lambda v: isinstance(v, list | tuple) and all(
+                isinstance(x, str) for x in v)
+        return "a list of numbers", lambda v: isinstance(v, list | tuple) and all(
+            num(x) for x in v)
+    if isinstance(default, bool):
+        return "true or false", lambda v: isinstance(v, bool)
+    if isinstance(default, int):
+        return "an integer", lambda v: isinstance(v, int) and not isinstance(v, bool)
+    if isinstance(default, float):
+        return "a number", num
+    return "a string", lambda v: isinstance(v, str)
+
+
+def check_ddpg(extra: dict[str, Any], steer_theta: float = -1.0) -> None:
+    """Raise ConfigError for a [ddpg] table (or --ddpg KEY=VALUE) that names no DDPGConfig
+    field, sets one that a top-level option owns, or gives a value of the wrong type."""
+    from ddpg_jax import DDPGConfig
+
+    defaults = {f.name: f.default for f in dataclasses.fields(DDPGConfig)}
+    free = sorted(set(defaults) - set(DDPG_SET_BY_OPTIONS))
+    for key, value in extra.items():
+        if key in DDPG_SET_BY_OPTIONS:
+            opt = DDPG_SET_BY_OPTIONS[key]
+            raise ConfigError(f"option 'ddpg': {key} is set by the option {opt!r} (--"
+                              f"{opt.replace('_', '-')}); set it there")
+        if key not in defaults:
+            raise ConfigError(f"option 'ddpg': unknown DDPGConfig field {key!r}; allowed: "
+                              f"{', '.join(free)}")
+        if key == "ou_theta" and steer_theta >= 0.0:
+            raise ConfigError("option 'ddpg': ou_theta's steer entry is set by the option "
+                              "'steer_theta'; give --steer-theta -1 to set ou_theta here")
+        kind, ok = _ddpg_kind(defaults[key])
+        if not ok(value):
+            raise ConfigError(f"option 'ddpg': {key} must be {kind} (DDPGConfig's default "
+                              f"{defaults[key]!r}), got {value!r}")
+
+
 def _choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
         raise ConfigError(f"option {name!r}: {value!r} is not allowed; allowed: "
@@ -358,6 +419,7 @@ def validate(cfg: ExperimentConfig) -> None:
         raise ConfigError("option 'gear_down_margin_kmh': km/h from 0 (no hysteresis) to 20, "
                           f"got {cfg.gear_down_margin_kmh}")
     final_init_value(cfg.final_init)
+    check_ddpg(cfg.ddpg, cfg.steer_theta)
     for name in ("stochastic_brake", "brake_burst_rate"):  # annealed-noise probabilities
         p = getattr(cfg, name)
         if not 0.0 <= p <= 1.0:
