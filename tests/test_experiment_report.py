@@ -203,3 +203,21 @@ def test_bound_share_of_the_search_in_report(result, tmp_path):
     del result["search"]["bound_share"]  # results written before the share: no section
     assert "evaluated points within" not in report.report_markdown(
         result, *report.table5(result), *report.table6(result))
+
+
+def test_fig7_shows_the_reference_where_both_sets_score_the_same(result, tmp_path,
+                                                                  monkeypatch):
+    """Both sets at the step cap: the reference's mean line is drawn on top, dashed with
+    hollow markers, so it stays visible over the optimised one."""
+    drawn = []
+    real_save = plots._save
+    monkeypatch.setattr(plots, "_save", lambda fig, path: (drawn.append(fig.axes),
+                                                           real_save(fig, path)))
+    plots.fig7(result, tmp_path)
+    steps_ax = drawn[0][1]
+    means = {ln.get_label().split(" ")[0]: ln for ln in steps_ax.get_lines()
+             if "mean of" in ln.get_label()}
+    opt, ref = means["optimised"], means["reference"]
+    assert ref.get_zorder() > opt.get_zorder()
+    assert (ref.get_linestyle(), ref.get_marker()) != (opt.get_linestyle(), opt.get_marker())
+    assert ref.get_markerfacecolor() == "none"

@@ -18,6 +18,10 @@ from woa_jax.experiment.hparams import HP_LABELS  # noqa: E402
 from woa_jax.experiment.reporting.report import SETS  # noqa: E402
 
 COLORS = {"optimised": "tab:blue", "reference": "tab:orange"}
+# Fig. 7's mean lines: the reference dashed with hollow squares on top, so that it shows where
+# both sets score the same (e.g. every episode at the step cap)
+MEAN_STYLE = {"optimised": dict(marker="o", ls="-", zorder=2),
+              "reference": dict(marker="s", ls="--", mfc="none", ms=9, zorder=3)}
 LOG_DIMS = ("actor_lr", "critic_lr", "tau")
 
 
@@ -79,7 +83,7 @@ def fig7(result: dict[str, Any], out_dir: Path) -> None:
             x = np.arange(1, ys.shape[1] + 1)
             for y in ys:
                 ax.plot(x, y, color=COLORS[which], lw=0.8, alpha=0.35)
-            ax.plot(x, ys.mean(0), "o-", color=COLORS[which], lw=2,
+            ax.plot(x, ys.mean(0), color=COLORS[which], lw=2, **MEAN_STYLE[which],
                     label=f"{which} (mean of {len(ys)} seed(s))")
         ax.set_xlabel("validation episode")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
