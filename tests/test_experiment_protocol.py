@@ -19,6 +19,7 @@ from woa_jax import experiment
 from woa_jax.experiment import config as C
 from woa_jax.experiment import runstore
 from woa_jax.experiment.hparams import search_space
+from woa_jax.experiment.progress import RunProgress
 
 H = 8  # probe episode length
 
@@ -134,7 +135,14 @@ def test_stop_and_resume_recomputes_nothing_and_is_bitwise_equal(full_run, tmp_p
     assert res is None and 0 < first < ref_chunks
     assert list(tmp_path.glob("evals/*/state.msgpack")), "no mid-training checkpoint"
     assert len(list(tmp_path.glob("records/iter_*.json"))) == 1
-    res, second = _run(cfg, tmp_path, resume=True)
+    said = []
+    orig = RunProgress.message
+    RunProgress.message = lambda self, text: (said.append(text), orig(self, text))
+    try:
+        res, second = _run(cfg, tmp_path, resume=True)
+    finally:
+        RunProgress.message = orig
+    assert "resuming the search at iteration 2 of 2: 2 of its 4 trainings are done" in said
     assert first + second == ref_chunks  # finished work reused, the rest done once
     assert json.dumps(_comparable(res)) == json.dumps(_comparable(ref))
     actors = (tmp_path / "final" / "actors.msgpack").read_bytes()

@@ -33,6 +33,7 @@ from flax import serialization
 import torcs_bridge
 from ddpg_jax.checkpoint import agent_from_state, agent_to_bytes
 from ddpg_jax.config import HP_NAMES, REFERENCE_HP
+from woa_jax import checkpoint as woa_checkpoint
 from woa_jax.experiment import config as cfgmod
 from woa_jax.experiment.backends import car_options, track_lengths
 from woa_jax.experiment.config import ExperimentConfig
@@ -165,6 +166,11 @@ class Experiment:
             recs += read_json(p)
         return recs
 
+    def search_iterations_done(self) -> int:
+        """Search iterations the optimiser's checkpoint holds (0 for a fresh run)."""
+        saved = woa_checkpoint.load(self.run_dir / "woa")
+        return 0 if saved is None else int(np.asarray(saved["state"]["iteration"]))
+
     def search(self) -> dict[str, Any]:
         """Stage 1: the WOA search (resumed from its checkpoints); the search summary."""
         path = self.run_dir / SEARCH_FILE
@@ -172,6 +178,12 @@ class Experiment:
             return read_json(path)
         self.progress.phase(f"search ({self.cfg.optimizer}: {self.cfg.n_whales} trainings x "
                             f"{self.cfg.n_iterations} iterations)")
+        done = self.search_iterations_done()
+        if done:  # the optimiser resumes after them without training their whales again
+            n, t = self.cfg.n_whales, self.cfg.n_iterations
+            self.progress.message(f"resuming the search at iteration {done + 1} of {t}: "
+                                  f"{done * n} of its {t * n} trainings are done")
+            self.progress.add_done(done * n)
         result = optimize(
             self.fitness, self.space, n_whales=self.cfg.n_whales,
             n_iterations=self.cfg.n_iterations, seed=self.cfg.seed, maximize=True,
