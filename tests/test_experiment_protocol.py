@@ -173,6 +173,27 @@ def test_fitness_is_cached_by_key_and_values(tmp_path):
     assert eng.chunks > n1
 
 
+def test_a_training_that_will_compile_says_so_once(tmp_path):
+    """The first chunk of a trainer not yet traced compiles silently for tens of seconds:
+    the training says "compiling ..." first; the same trainer's next training does not."""
+    import jax
+
+    from woa_jax.experiment.training import Engine, Hooks, hparams, train_to_end
+
+    cfg = _cfg()
+    trainer = Engine(cfg, env_factory=probe_factory).trainer(2, 32)  # a fresh, untraced one
+    vals = {"actor_lr": np.array([1e-3, 1e-4]), "critic_lr": np.array([1e-3, 1e-3]),
+            "gamma": np.array([0.9, 0.99]), "tau": np.array([1e-2, 1e-3]),
+            "batch_size": np.array([16, 32], np.int32)}
+    said: list[str] = []
+    keys = jax.random.key_data(jax.random.split(jax.random.key(0), 2))
+    for i in range(2):
+        train_to_end(trainer, keys, hparams(vals), tmp_path / str(i), cfg, keep_state=False,
+                     hooks=Hooks(message=said.append), what="search_s")
+    assert [m for m in said if m.startswith("compiling")] == [said[0]]
+    assert said[0].startswith("compiling the search training program")
+
+
 def test_local_executor_runs_a_plain_job_and_reports_to_hooks(tmp_path):
     """An executor needs no Experiment: a Job in, results out; progress and time to hooks."""
     import jax

@@ -221,6 +221,10 @@ def train_to_end(trainer: Any, key: Any, hp: Any, work_dir: Path, cfg: Experimen
         return load_npz(res_file), state
     t_last = time.monotonic()
     t_phase = t_last
+    if not trainer.is_done(state) and getattr(trainer, "trace_count", {}).get("step", 1) == 0:
+        hooks.message(f"compiling the {what.removesuffix('_s')} training program (once per "
+                      "population shape in a process: seconds from the compile cache, a "
+                      "minute or more without it) ...")
     while not trainer.is_done(state):
         state = trainer.run_chunk(state)
         hooks.progress(budget_fractions(cfg, trainer.progress(state)))
