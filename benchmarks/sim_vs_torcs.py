@@ -53,17 +53,17 @@ STRAIGHT = "e-track-2"
 DT = 0.02
 SHIFT_RPM = 8500.0  # SCR units (rad/s x 10): TORCS's way up to 200 km/h
 # --tyre-slip: every JAX car of the run with sim_track.car.with_tyre_slip (set by main)
-SCRUB = {"on": False}
+SLIP = {"on": False}
 
 
 def jax_car(**overrides: float) -> car_lib.CarParams:
     """The run's JAX car: car1-trb1's constants, with the tyre slip under --tyre-slip."""
-    return car_lib.with_tyre_slip(car_lib.default_car(**overrides), SCRUB["on"])
+    return car_lib.with_tyre_slip(car_lib.default_car(**overrides), SLIP["on"])
 
 
 def jax_env_kw() -> dict[str, Any]:
     """SimTrackEnv.default_params keywords of the run's JAX car."""
-    return {"tyre_slip": True} if SCRUB["on"] else {}
+    return {"tyre_slip": True} if SLIP["on"] else {}
 
 
 # ---- real TORCS ----------------------------------------------------------------------------
@@ -741,7 +741,7 @@ def main() -> None:
                     "scrub, brake lock: sim_track.car.with_tyre_slip); writes "
                     "sim_vs_torcs_slip.json and its plots in sim_vs_torcs_slip/")
     args = ap.parse_args()
-    SCRUB["on"] = args.tyre_slip
+    SLIP["on"] = args.tyre_slip
     out_path = RESULTS.with_name("sim_vs_torcs_slip.json") if args.tyre_slip else RESULTS
     grids = {}
     for flag in ("understeer_grid", "rolling_grid"):

@@ -430,8 +430,7 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     v_star = r * (l_r - car.slip_gain * u2)
     tau = jnp.maximum(car.slip_tau, dt)
     a_lat = jnp.clip(u * r + (v_star - v) / tau, -a_lat_max, a_lat_max)
-    du = (f_long - f_resist - f_scrub if car.tyre_slip else f_long - f_resist) / m \
-        + (v - v_star) * r  # the steady sideslip costs no speed
+    du = (f_long - f_resist - f_scrub) / m + (v - v_star) * r  # steady sideslip: no cost
     dv = a_lat - u * r
     u_new = jnp.maximum(u + dt * du, 0.0)
     v_new = v + dt * dv

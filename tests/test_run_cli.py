@@ -195,10 +195,13 @@ def test_ddpg_owned_fields_name_existing_options_and_a_free_field_passes(tmp_pat
 def test_ddpg_config_sets_exactly_the_owned_fields():
     """training.ddpg_config builds the fields DDPG_SET_BY_OPTIONS lists (plus the noise's OU
     constants), so the two cannot drift apart."""
+    import ast
     import inspect
+    import textwrap
 
     from woa_jax.experiment import training
 
-    src = inspect.getsource(training.ddpg_config)
-    for field_name in C.DDPG_SET_BY_OPTIONS:
-        assert f"{field_name}=" in src, field_name
+    tree = ast.parse(textwrap.dedent(inspect.getsource(training.ddpg_config)))
+    keywords = {k.arg for node in ast.walk(tree) if isinstance(node, ast.Call)
+                for k in node.keywords if k.arg}
+    assert set(C.DDPG_SET_BY_OPTIONS) <= keywords, set(C.DDPG_SET_BY_OPTIONS) - keywords
