@@ -219,6 +219,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--tyre-slip", action="store_true",
                     help="the JAX car with its tyre slip (yaw lag, front-tyre scrub, brake lock: "
                     "sim_track.car.with_tyre_slip; a weaving steer costs speed, as in TORCS)")
+    ap.add_argument("--car-spread", type=float, default=None, metavar="S",
+                    help="train on a randomised JAX car: each episode scales the constants of "
+                    "sim_track.car.SPREAD_FIELDS by U(1-S, 1+S) each (greedy evaluation on the "
+                    "nominal car; default: off)")
     ap.add_argument("--buffer", type=int, default=100_000, metavar="N",
                     help="replay capacity per whale (default 100,000, the paper's)")
     ap.add_argument("--starts", type=int, default=0, metavar="K",
@@ -462,7 +466,8 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
         env = SimTrackEnv()
         benv = vmap_env(env)
         params = env.default_params(track="aalborg", max_steps=cap,
-                                    random_start=random_start, **starts, **env_kw)
+                                    random_start=random_start, **starts, **env_kw,
+                                    car_spread=args.car_spread)
     tr = ddpg_jax.make_train(cfg, benv, params)
     hp = HParams.create(*([HPARAMS[h][k] for h, _ in whales] for k in HP_NAMES))
     keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.key(2026), s))(
@@ -511,7 +516,8 @@ def train_variant(name: str, args: argparse.Namespace, budgets: list[int], seeds
                 "max_training_distance_m": round(float(dist.max()) if dist.size else 0.0, 1),
                 "training_episodes": int(res["episodes"][i]),
                 "nets": args.nets, "tag": args.tag, "backend": args.backend,
-                "config": {k: v for k, v in ddpg_kw.items()} | env_kw | {
+                "config": {k: v for k, v in ddpg_kw.items()} | env_kw | (
+                    {"car_spread": args.car_spread} if args.car_spread else {}) | {
                     "buffer_capacity": args.buffer,
                     "episode_cap": cap, "random_start": random_start, **starts},
             })

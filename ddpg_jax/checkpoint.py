@@ -33,7 +33,13 @@ def state_to_bytes(state: TrainState) -> bytes:
 
 def state_from_bytes(template: TrainState, data: bytes) -> TrainState:
     """Restore a TrainState onto a template of the same structure (e.g. trainer.init(...))."""
-    return serialization.from_bytes(template, data)
+    try:
+        return serialization.from_bytes(template, data)
+    except ValueError as e:  # flax: a field of the template the checkpoint lacks, or more
+        raise ValueError(
+            f"this checkpoint does not fit the trainer's state ({e}): it was written by "
+            "another version of ddpg_jax / sim_track (e.g. one before the env state's "
+            "car_scale, 2026-12-24) or with another config; start the training afresh") from e
 
 
 def save_state(path: str | os.PathLike, state: TrainState) -> None:

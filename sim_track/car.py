@@ -59,6 +59,7 @@ comments say.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
@@ -295,6 +296,53 @@ def with_tyre_slip(car: CarParams, on: bool = True) -> CarParams:
     """``car`` with the tyre slip effects (``on``: the yaw lag ``yaw_lag``, the front tyres'
     scrub ``cornering_stiffness`` and the brake lock) or without them (the default car's)."""
     return car.replace(tyre_slip=bool(on))
+
+
+# Per-episode randomisation (``SimTrackEnv.default_params(car_spread=)``): the constants a
+# float spread draws, each scaled by its own factor U(1 - spread, 1 + spread) at every reset.
+# The ones the fits above were least sure of or that TORCS's car varies with (grip, torque,
+# drag, the lateral response); "mu" scales the off-road grip with the road's.
+SPREAD_FIELDS = ("mu", "torque_gain", "drag", "understeer", "yaw_lag", "cornering_stiffness",
+                 "slip_gain")
+_SCALED_WITH = {"mu": ("mu", "mu_offroad")}
+MAX_SPREAD = 0.9
+
+
+def car_spread(spread: float | dict[str, float] | None) -> tuple[tuple[str, float], ...]:
+    """Checked (field, relative spread) pairs: a float applies to every ``SPREAD_FIELDS``
+    entry, a mapping names its own scalar ``CarParams`` fields; None or 0: none."""
+    if spread is None:
+        return ()
+    if isinstance(spread, (int, float)) and not isinstance(spread, bool):
+        items = {f: spread for f in SPREAD_FIELDS}
+    elif isinstance(spread, dict):
+        items = spread
+    else:
+        raise ValueError("car_spread: a relative spread (float) or a {car constant: spread} "
+                         f"mapping, got {spread!r}")
+    scalars = sorted(f.name for f in dataclasses.fields(CarParams)
+                     if f.name not in ("gear_ratios", "gear_eff", "torque_omega", "torque",
+                                       "tyre_slip"))
+    out = []
+    for name, v in items.items():
+        if name not in scalars:
+            raise ValueError(f"car_spread: {name!r} is not a scalar car constant; allowed: "
+                             f"{scalars}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= MAX_SPREAD:
+            raise ValueError(f"car_spread[{name!r}]: a relative spread from 0 to {MAX_SPREAD} "
+                             f"(0.2: factors 0.8-1.2 per episode), got {v!r}")
+        if v > 0.0:
+            out.append((name, float(v)))
+    return tuple(sorted(out))
+
+
+def scale_car(car: CarParams, names: tuple[str, ...], factors: jax.Array) -> CarParams:
+    """``car`` with field ``names[i]`` multiplied by ``factors[i]`` (an episode's car)."""
+    new = {}
+    for i, name in enumerate(names):
+        for field in _SCALED_WITH.get(name, (name,)):
+            new[field] = getattr(car, field) * factors[i]
+    return car.replace(**new)
 
 
 @struct.dataclass

@@ -26,6 +26,11 @@ start observations are precomputed in ``EnvParams`` so a reset costs no ray cast
 grid): start k rolls along the centreline at ``frac(k * 0.618...) * start_speed_kmh``
 (a golden-ratio sequence, so neighbouring points get far-apart speeds), in the gearbox's
 gear for that speed (``sim_track.car.car_at_speed``).
+
+Car randomisation (``car_spread``, off by default): each reset draws the episode's factors
+of some car constants, U(1 - spread, 1 + spread) each (``sim_track.car.car_spread``), held in
+``EnvState.car_scale``, so one policy trains on a family of cars around the calibrated one
+(to survive the JAX car's mismatch with TORCS's). ``reset_at`` starts the nominal car.
 """
 
 from __future__ import annotations
@@ -40,13 +45,15 @@ from flax import struct
 
 from sim_track import obs as obs_lib
 from sim_track import rules as rules_lib
-from sim_track.car import CarParams, CarState, car_at_speed, car_step, default_car, with_tyre_slip
+from sim_track.car import (CarParams, CarState, car_at_speed, car_step, default_car,
+                           scale_car, with_tyre_slip)
+from sim_track.car import car_spread as spread_pairs
 from sim_track.sensors import centreline_pose, localise, rangefinders, wrap_angle
 from sim_track.tracks import Track, load_track, pad_track
 
 MS_TO_KMH = 3.6
 # default_params keywords of the JAX car alone (TORCS has its own tyres and yaw dynamics)
-JAX_CAR_OPTIONS = ("tyre_slip",)
+JAX_CAR_OPTIONS = ("tyre_slip", "car_spread")
 GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0  # the flying starts' speed sequence
 FLYING_N_STARTS = 1024  # start points of flying starts (Aalborg: one per 2.5 m)
 
@@ -75,6 +82,8 @@ class EnvParams:
     start_pose: jax.Array  # [K, 3] x, y, yaw
     start_u: jax.Array  # [K] m/s (0: at rest)
     start_obs: jax.Array  # [K, 29]
+    # static: (car field, relative spread) pairs drawn per episode (sim_track.car.car_spread)
+    car_spread: tuple = struct.field(pytree_node=False, default=())
 
 
 @struct.dataclass
@@ -88,6 +97,7 @@ class EnvState:
     no_progress: jax.Array
     distance: jax.Array  # metres raced along the centreline this episode
     off_road: jax.Array  # bool: |trackPos| > 1 after the last step (the surface of the next)
+    car_scale: jax.Array  # [len(params.car_spread)] this episode's factors of those constants
 
 
 @struct.dataclass
@@ -133,7 +143,8 @@ def _start_state(params: EnvParams, k: jax.Array) -> EnvState:
     return EnvState(car=car_at_speed(pose[0], pose[1], pose[2], params.start_u[k],
                                      params.car),
                     seg=params.start_seg[k], s=params.start_s[k], t=z, no_progress=z,
-                    distance=jnp.zeros((), jnp.float32), off_road=jnp.zeros((), bool))
+                    distance=jnp.zeros((), jnp.float32), off_road=jnp.zeros((), bool),
+                    car_scale=jnp.ones((len(params.car_spread),), jnp.float32))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,6 +171,7 @@ class SimTrackEnv:
         barrier_track_pos: float | None = None,
         gear_down_margin_kmh: float | None = None,
         tyre_slip: bool | None = None,
+        car_spread: float | dict[str, float] | None = None,
     ) -> EnvParams:
         """Build EnvParams (host side, once): track by name/path or a :class:`Track`.
 
@@ -169,7 +181,8 @@ class SimTrackEnv:
         (not None) replaces the car's gearbox hysteresis (``sim_track.gearbox``);
         ``tyre_slip`` (not None) switches the car's tyre slip effects on or off (yaw lag,
         front-tyre scrub, brake lock: ``sim_track.car.with_tyre_slip``; a JAX-car option,
-        TORCS has its own tyres).
+        TORCS has its own tyres); ``car_spread`` (a relative spread, or {field: spread})
+        randomises car constants per episode (module docstring; a JAX-car option).
         """
         trk = load_track(track) if isinstance(track, str) else track
         angles = np.asarray(rangefinder_angles_deg, dtype=np.float64)
@@ -203,6 +216,7 @@ class SimTrackEnv:
             start_seg=jnp.zeros((n_starts,), jnp.int32), start_s=jnp.zeros((n_starts,)),
             start_pose=jnp.zeros((n_starts, 3)), start_u=jnp.zeros((n_starts,)),
             start_obs=jnp.zeros((n_starts, obs_lib.OBS_DIM)),
+            car_spread=spread_pairs(car_spread),
         )
         frac = np.arange(n_starts) / n_starts if random_start else np.zeros(n_starts)
         speed = (np.arange(n_starts) * GOLDEN % 1.0) * start_speed_kmh / MS_TO_KMH
@@ -211,7 +225,12 @@ class SimTrackEnv:
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
         """Draw a start from the params' start table: (obs f32[29], state)."""
         k = jax.random.randint(key, (), 0, params.start_seg.shape[0])
-        return self.reset_at(k, params)
+        obs, state = self.reset_at(k, params)
+        if params.car_spread:
+            spread = jnp.asarray([v for _, v in params.car_spread], jnp.float32)
+            u = jax.random.uniform(jax.random.fold_in(key, 1), spread.shape, minval=-1.0)
+            state = state.replace(car_scale=1.0 + spread * u)
+        return obs, state
 
     def reset_at(self, k: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
         """Start k of the params' start table (e.g. to run a policy from chosen starts)."""
@@ -221,7 +240,10 @@ class SimTrackEnv:
              ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, dict]:
         """One 0.02 s step with auto-reset; see the module docstring."""
         a = obs_lib.clip_action(jnp.asarray(action, jnp.float32), xp=jnp)
-        car = car_step(state.car, a, params.car, params.dt, state.off_road)
+        car_p = params.car
+        if params.car_spread:
+            car_p = scale_car(car_p, tuple(n for n, _ in params.car_spread), state.car_scale)
+        car = car_step(state.car, a, car_p, params.dt, state.off_road)
         sn = read_sensors(params.track, car, state.seg, params.rangefinder_angles)
         obs = sensors_obs(sn)
         half = 0.5 * params.track.length
@@ -234,7 +256,7 @@ class SimTrackEnv:
         truncated = (t >= params.max_steps) & ~terminated
         reward = obs_lib.reward(sn.speed_x, sn.angle, sn.track_pos, xp=jnp)
         nxt = EnvState(car=car, seg=sn.seg, s=sn.s, t=t, no_progress=no_prog,
-                       distance=state.distance + ds, off_road=off)
+                       distance=state.distance + ds, off_road=off, car_scale=state.car_scale)
         obs_reset, st_reset = self.reset(key, params)
         done = terminated | truncated
         state_out = jax.tree.map(lambda r, n: jnp.where(done, r, n), st_reset, nxt)

@@ -106,6 +106,16 @@ def test_chunked_equals_one_call_and_resume_is_bitwise(trainer, full, tmp_path):
     assert _leaves_equal(restored, st)
 
 
+def test_a_checkpoint_of_another_version_says_so(trainer, tmp_path):
+    from flax import serialization
+
+    st = trainer.init(KEYS, HP)
+    tree = serialization.to_state_dict(jax.device_get(st))
+    del tree["env_state"]["t"]  # as a state written before a field was added
+    with pytest.raises(ValueError, match="another version of ddpg_jax / sim_track"):
+        ck.state_from_bytes(ck.restore_template(trainer, HP), serialization.msgpack_serialize(tree))
+
+
 def test_episode_budget_finished_whales_wait(trainer, full):
     res = trainer.results(full)
     np.testing.assert_array_equal(res["episodes"], CFG.n_episodes)
