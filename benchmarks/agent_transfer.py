@@ -90,6 +90,36 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def summary(rows: list[dict]) -> dict:
+    """Per track: whales that lap in each backend, and those whose TORCS distance is at
+    least 80 % of the JAX car's (issue 13's bar), with the median TORCS / JAX ratio."""
+    import numpy as np
+
+    out = {}
+    for t in ("aalborg", "alpine"):
+        jax_m = np.array([r[f"jaxsim_{t}_distance_m"] for r in rows])
+        torcs_m = np.array([r[f"torcs_{t}_distance_m"] for r in rows])
+        ratio = torcs_m / np.maximum(jax_m, 1.0)
+        out[t] = {"whales": len(rows),
+                  "laps_jaxsim": int(sum(r[f"jaxsim_{t}_lap"] for r in rows)),
+                  "laps_torcs": int(sum(r[f"torcs_{t}_lap"] for r in rows)),
+                  "torcs_at_least_80pct": int(np.sum(torcs_m >= 0.8 * jax_m)),
+                  "median_torcs_over_jaxsim": round(float(np.median(ratio)), 3) if rows else None,
+                  "median_torcs_m": round(float(np.median(torcs_m)), 1) if rows else None}
+    return out
+
+
+def summary_markdown(summ: dict) -> str:
+    """The summary as a small table."""
+    lines = ["| track | whales | laps, JAX car | laps, TORCS | TORCS >= 80 % of JAX | median "
+             "TORCS / JAX | median TORCS (m) |", "|---|---|---|---|---|---|---|"]
+    for t, s in summ.items():
+        lines.append(f"| {t} | {s['whales']} | {s['laps_jaxsim']} | {s['laps_torcs']} | "
+                     f"{s['torcs_at_least_80pct']} | {s['median_torcs_over_jaxsim']} | "
+                     f"{s['median_torcs_m']:,.0f} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Drive the agents, print the table, write the JSON (and the table as .md)."""
     ap = argparse.ArgumentParser(prog="python -m benchmarks.agent_transfer",
@@ -110,11 +140,12 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     env_kw = None if args.gear_down_margin is None else car_options(args)
     rows = [r for f in files for r in drive(f, max_steps, env_kw)]
+    summ = summary(rows)
     write_results(Path(args.out), {
-        "benchmark": "agent_transfer", "quick": args.quick, "agents": rows,
+        "benchmark": "agent_transfer", "quick": args.quick, "agents": rows, "summary": summ,
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
         "wall_s": round(time.perf_counter() - t0, 1)},
-        "Saved agents, greedy, on both backends", markdown(rows))
+        "Saved agents, greedy, on both backends", markdown(rows) + "\n" + summary_markdown(summ))
     return 0
 
 
