@@ -219,10 +219,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--tyre-slip", action="store_true",
                     help="the JAX car with its tyre slip (yaw lag, front-tyre scrub, brake lock: "
                     "sim_track.car.with_tyre_slip; a weaving steer costs speed, as in TORCS)")
+    ap.add_argument("--dynamic-car", action="store_true",
+                    help="the JAX car with its dynamic bicycle (axle tyre forces from TORCS's "
+                    "magic formula, yaw inertia: sim_track.car.with_dynamics)")
     ap.add_argument("--car-spread", type=float, default=None, metavar="S",
                     help="train on a randomised JAX car: each episode scales the constants of "
-                    "sim_track.car.SPREAD_FIELDS by U(1-S, 1+S) each (greedy evaluation on the "
-                    "nominal car; default: off)")
+                    "sim_track.car.SPREAD_FIELDS (DYNAMIC_SPREAD_FIELDS with --dynamic-car) by "
+                    "U(1-S, 1+S) each (greedy evaluation on the nominal car; default: off)")
     ap.add_argument("--buffer", type=int, default=100_000, metavar="N",
                     help="replay capacity per whale (default 100,000, the paper's)")
     ap.add_argument("--starts", type=int, default=0, metavar="K",
@@ -256,10 +259,12 @@ def nets(arg: str) -> tuple[tuple[int, ...], tuple[int, int]]:
 
 def car_options(args: Any) -> dict:
     """The env keywords of the car options given: the gearbox's hysteresis (both backends)
-    and the JAX car's tyre slip (``torcs_options`` drops it for TORCS)."""
+    and the JAX car's tyre slip or dynamic bicycle (``torcs_options`` drops those for
+    TORCS)."""
     m = getattr(args, "gear_down_margin", 0.0)
     return ({"gear_down_margin_kmh": m} if m else {}) | (
-        {"tyre_slip": True} if getattr(args, "tyre_slip", False) else {})
+        {"tyre_slip": True} if getattr(args, "tyre_slip", False) else {}) | (
+        {"dynamic": True} if getattr(args, "dynamic_car", False) else {})
 
 
 def torcs_options(env_kw: dict) -> dict:

@@ -52,18 +52,21 @@ RESULTS = Path(__file__).parent / "results" / "sim_vs_torcs.json"
 STRAIGHT = "e-track-2"
 DT = 0.02
 SHIFT_RPM = 8500.0  # SCR units (rad/s x 10): TORCS's way up to 200 km/h
-# --tyre-slip: every JAX car of the run with sim_track.car.with_tyre_slip (set by main)
-SLIP = {"on": False}
+# --tyre-slip / --dynamic: the env keywords of every JAX car of the run (set by main)
+CAR_OPTIONS: dict[str, bool] = {}
 
 
 def jax_car(**overrides: float) -> car_lib.CarParams:
-    """The run's JAX car: car1-trb1's constants, with the tyre slip under --tyre-slip."""
-    return car_lib.with_tyre_slip(car_lib.default_car(**overrides), SLIP["on"])
+    """The run's JAX car: car1-trb1's constants, with the tyre slip under --tyre-slip and the
+    dynamic bicycle under --dynamic."""
+    car = car_lib.with_tyre_slip(car_lib.default_car(**overrides),
+                                 CAR_OPTIONS.get("tyre_slip", False))
+    return car_lib.with_dynamics(car, CAR_OPTIONS.get("dynamic", False))
 
 
 def jax_env_kw() -> dict[str, Any]:
     """SimTrackEnv.default_params keywords of the run's JAX car."""
-    return {"tyre_slip": True} if SLIP["on"] else {}
+    return dict(CAR_OPTIONS)
 
 
 # ---- real TORCS ----------------------------------------------------------------------------
@@ -537,10 +540,11 @@ def plots(traces: dict[str, Any], folder: Path) -> list[str]:
         ax.set_xlim(0, max(tt[-1] if key != "brake200" else 3.0, 1.0))
         ax.legend()
     ax = axes.flat[-1]
-    tt, tv, jt, jv_default, jv_scrub = traces["weave"]
+    tt, tv, jt, jv_default, jv_scrub, jv_dynamic = traces["weave"]
     ax.plot(tt, tv, label="TORCS car1-trb1")
     ax.plot(jt, jv_default, "--", label="JAX car")
     ax.plot(jt, jv_scrub, ":", label="JAX car with tyre slip")
+    ax.plot(jt, jv_dynamic, "-.", label="JAX car, dynamic bicycle")
     amp, half = WAVES[-1]
     ax.set(title=f"weaving (steer +/-{amp:g} every {half} steps)", xlabel="t (s)",
            ylabel="speedX (km/h)")
@@ -657,6 +661,8 @@ def weaving(quick: bool, margin: float = HYSTERESIS_KMH
     n = int(WEAVE_S / 0.0205)
     cars = {"default JAX car": car_lib.default_car(gear_down_margin_kmh=margin),
             "JAX car with tyre slip": car_lib.with_tyre_slip(
+                car_lib.default_car(gear_down_margin_kmh=margin)),
+            "JAX car with the dynamic bicycle": car_lib.with_dynamics(
                 car_lib.default_car(gear_down_margin_kmh=margin))}
     for amp, half in ((0.0, 1),) + WAVES:
         gear = _hysteresis_gear(margin)
@@ -740,9 +746,18 @@ def main() -> None:
                     help="every JAX car of the run with the tyre slip (yaw lag, front-tyre "
                     "scrub, brake lock: sim_track.car.with_tyre_slip); writes "
                     "sim_vs_torcs_slip.json and its plots in sim_vs_torcs_slip/")
+    ap.add_argument("--dynamic", action="store_true",
+                    help="every JAX car of the run with the dynamic bicycle (axle tyre forces "
+                    "from TORCS's magic formula, yaw inertia: sim_track.car.with_dynamics); "
+                    "writes sim_vs_torcs_dynamic.json and its plots in sim_vs_torcs_dynamic/")
     args = ap.parse_args()
-    SLIP["on"] = args.tyre_slip
-    out_path = RESULTS.with_name("sim_vs_torcs_slip.json") if args.tyre_slip else RESULTS
+    if args.tyre_slip and args.dynamic:
+        ap.error("--tyre-slip and --dynamic are two car models: choose one")
+    CAR_OPTIONS.clear()
+    CAR_OPTIONS.update({"tyre_slip": True} if args.tyre_slip else {},
+                       **({"dynamic": True} if args.dynamic else {}))
+    suffix = "_slip" if args.tyre_slip else "_dynamic" if args.dynamic else ""
+    out_path = RESULTS.with_name(f"sim_vs_torcs{suffix}.json")
     grids = {}
     for flag in ("understeer_grid", "rolling_grid"):
         text = getattr(args, flag)
@@ -773,7 +788,7 @@ def main() -> None:
     metrics += agent_transfer(args.quick, SLIP_AGENT, SLIP_AGENT_WHALE, HYSTERESIS_KMH, True)
     traces.update(agent_traces)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    plot_dir = RESULTS.parent / "sim_vs_torcs_slip" if args.tyre_slip else RESULTS.parent
+    plot_dir = RESULTS.parent / f"sim_vs_torcs{suffix}" if suffix else RESULTS.parent
     plot_dir.mkdir(parents=True, exist_ok=True)
     pngs = plots(traces, plot_dir)
     # the JAX car's speedY in scripted laps is reported above; its lap speed traces too
@@ -781,7 +796,8 @@ def main() -> None:
         "benchmark": "sim_vs_torcs", "quick": args.quick,
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
         "car": "car1-trb1 (Debian torcs-data 1.3.7) vs sim_track.car.default_car()"
-               + (" with with_tyre_slip" if args.tyre_slip else ""),
+               + (" with with_tyre_slip" if args.tyre_slip else "")
+               + (" with with_dynamics" if args.dynamic else ""),
         "wall_s": round(time.time() - t0, 1),
         "metrics": metrics,
         "cornering_table": corner_table,

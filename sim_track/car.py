@@ -111,9 +111,16 @@ class CarParams:
     gear_down_margin_kmh: jax.Array  # the gearbox's hysteresis (sim_track.gearbox); 0: none
     yaw_lag: jax.Array  # s per m/s: the yaw rate's lag behind the steering is yaw_lag * u
     cornering_stiffness: jax.Array  # 1/rad per unit front load: the front tyres' scrub
+    yaw_inertia: jax.Array  # kg m^2 (the dynamic bicycle)
+    tyre_ca: jax.Array  # the magic formula's slope at zero slip, per unit grip (dynamic)
+    tyre_c: jax.Array  # its shape factor C (from the XML's "dynamic friction")
+    tyre_e: jax.Array  # its curvature factor E
+    brake_front: jax.Array  # the front axle's share of the brake force
     # static: the tyre slip (yaw lag, scrub, brake lock) is computed only where it is on, so
     # the default car's step is the one it always was
     tyre_slip: bool = struct.field(pytree_node=False, default=False)
+    # static: the dynamic bicycle (axle tyre forces, yaw inertia) replaces the kinematic yaw
+    dynamic: bool = struct.field(pytree_node=False, default=False)
 
 
 # ---- car1-trb1 (Debian torcs-data 1.3.7, /usr/share/games/torcs/) -----------------------
@@ -169,6 +176,13 @@ def _brake_force_n() -> float:
     rear = 2 * MAX_PRESSURE_PA * (1 - BRAKE_FRONT_SHARE) * BRAKE_REAR[1] * BRAKE_REAR[2] \
         * BRAKE_REAR[0] / 2 / R_REAR
     return front + rear  # ~49 kN: far above the grip, so a full pedal locks the wheels
+
+
+def _brake_front_share() -> float:
+    """The front pair's share of the full-pedal brake force (the terms of _brake_force_n)."""
+    front = 2 * MAX_PRESSURE_PA * BRAKE_FRONT_SHARE * BRAKE_FRONT[1] * BRAKE_FRONT[2] \
+        * BRAKE_FRONT[0] / 2 / R_FRONT
+    return front / _brake_force_n()
 
 
 # Fitted to real TORCS (benchmarks/sim_vs_torcs.py measures the traces): least squares on
@@ -262,6 +276,27 @@ WHEEL_STIFFNESS = 20.0  # */Wheel/stiffness
 YAW_LAG = 0.004
 CORNERING_STIFFNESS = 10.0
 
+# Dynamic bicycle (optional, off in default_car; ``with_dynamics`` switches it on): the
+# lateral and yaw motion from the front and rear axles' tyre forces, as simuv2 computes each
+# wheel's (wheel.cpp SimWheelUpdateForce, car.cpp SimCarUpdateForces), lumped per axle:
+# - YAW_INERTIA: car.cpp's Iz = mass (width^2 + k^2 length^2) / 12 with Car/body width 1.94,
+#   body length 4.52, mass repartition coefficient k 0.62 and the car's mass without fuel:
+#   1,113 kg m^2;
+# - the magic formula F / (mu N) = sin(C atan(B s (1 - E) + E atan(B s))), B = Ca / C, of the
+#   slip s: Ca the */Wheel/stiffness 20, C = 2 - asin(R) 2 / pi with R the "dynamic
+#   friction" 0.8 (C 1.41), E simuv2's default 0.7 (the XML sets none); its peak is at
+#   s = 0.26 and a sliding tyre (s ~ 1) keeps 93 % of it;
+# - combined slip: an axle's longitudinal force share x (drive or brake over its grip)
+#   leaves sqrt(1 - x^2) of its lateral force (a friction ellipse); at x >= 1 the wheels spin
+#   or lock and slide, and the axle's lateral force is what TORCS's slip vector gives then,
+#   F(s) sin(alpha) / s with s = sqrt(1 + sin^2 alpha) (so a spinning rear lets go and the car
+#   spins, as TORCS's does on corner exits under full throttle).
+YAW_INERTIA = MASS_KG * (1.94 ** 2 + 0.62 ** 2 * 4.52 ** 2) / 12.0
+MF_C = 2.0 - math.asin(0.8) * 2.0 / math.pi
+MF_E = 0.7
+DYN_SUBSTEPS = 5  # the axle forces are stiff at low speed: 4 ms substeps keep Euler stable
+DYN_BLEND_MS = (3.0, 6.0)  # kinematic below 3 m/s, dynamic above 6, blended between
+
 
 def default_car(**overrides: float) -> CarParams:
     """car1-trb1's constants (see the module's tables); keyword overrides replace fields."""
@@ -284,12 +319,23 @@ def default_car(**overrides: float) -> CarParams:
         slip_tau=0.05, slip_gain=SLIP_GAIN, drive_slip=DRIVE_SLIP, yaw_grip=1.15,
         understeer=UNDERSTEER, gear_down_margin_kmh=gearbox.GEAR_DOWN_MARGIN_KMH,
         yaw_lag=YAW_LAG, cornering_stiffness=CORNERING_STIFFNESS,
+        yaw_inertia=YAW_INERTIA, tyre_ca=WHEEL_STIFFNESS, tyre_c=MF_C, tyre_e=MF_E,
+        brake_front=_brake_front_share(),
     )
     unknown = set(overrides) - set(base)
     if unknown:
         raise ValueError(f"unknown car constant(s) {sorted(unknown)}; allowed: {sorted(base)}")
     base.update(overrides)
     return CarParams(**{k: f(v) for k, v in base.items()})
+
+
+def with_dynamics(car: CarParams, on: bool = True) -> CarParams:
+    """``car`` with the dynamic bicycle (``on``: axle tyre forces from TORCS's magic
+    formula, yaw inertia, combined slip) or with the kinematic yaw (the default car's)."""
+    if on and car.tyre_slip:
+        raise ValueError("the dynamic bicycle replaces the tyre slip's yaw lag and scrub: "
+                         "choose tyre_slip or dynamic, not both")
+    return car.replace(dynamic=bool(on))
 
 
 def with_tyre_slip(car: CarParams, on: bool = True) -> CarParams:
@@ -304,17 +350,21 @@ def with_tyre_slip(car: CarParams, on: bool = True) -> CarParams:
 # drag, the lateral response); "mu" scales the off-road grip with the road's.
 SPREAD_FIELDS = ("mu", "torque_gain", "drag", "understeer", "yaw_lag", "cornering_stiffness",
                  "slip_gain")
+# the dynamic bicycle's: its own lateral constants instead of the kinematic model's
+DYNAMIC_SPREAD_FIELDS = ("mu", "torque_gain", "drag", "yaw_inertia", "tyre_ca")
 _SCALED_WITH = {"mu": ("mu", "mu_offroad")}
 MAX_SPREAD = 0.9
 
 
-def car_spread(spread: float | dict[str, float] | None) -> tuple[tuple[str, float], ...]:
-    """Checked (field, relative spread) pairs: a float applies to every ``SPREAD_FIELDS``
-    entry, a mapping names its own scalar ``CarParams`` fields; None or 0: none."""
+def car_spread(spread: float | dict[str, float] | None,
+               fields: tuple[str, ...] = SPREAD_FIELDS) -> tuple[tuple[str, float], ...]:
+    """Checked (field, relative spread) pairs: a float applies to every one of ``fields``
+    (``SPREAD_FIELDS``, or ``DYNAMIC_SPREAD_FIELDS`` for the dynamic car), a mapping names
+    its own scalar ``CarParams`` fields; None or 0: none."""
     if spread is None:
         return ()
     if isinstance(spread, (int, float)) and not isinstance(spread, bool):
-        items = {f: spread for f in SPREAD_FIELDS}
+        items = {f: spread for f in fields}
     elif isinstance(spread, dict):
         items = spread
     else:
@@ -418,6 +468,54 @@ def full_torque(omega: jax.Array, car: CarParams) -> jax.Array:
     return car.torque_gain * jnp.interp(omega, car.torque_omega, car.torque)
 
 
+def magic_formula(s: jax.Array, car: CarParams) -> jax.Array:
+    """TORCS's tyre force per unit grip at slip s (simuv2 wheel.cpp; s capped at 1.5)."""
+    bx = car.tyre_ca / car.tyre_c * jnp.minimum(s, 1.5)
+    return jnp.sin(car.tyre_c * jnp.arctan(bx * (1.0 - car.tyre_e)
+                                           + car.tyre_e * jnp.arctan(bx)))
+
+
+def _axle_lateral(grip: jax.Array, alpha: jax.Array, x: jax.Array, car: CarParams
+                  ) -> jax.Array:
+    """An axle's lateral force (N, towards + alpha) at slip angle alpha with grip mu N,
+    whose tyres also carry the longitudinal share x of that grip (module docstring)."""
+    sy = jnp.abs(jnp.sin(alpha))
+    rolling = magic_formula(sy, car) * jnp.sqrt(jnp.maximum(1.0 - x * x, 0.0))
+    s_slide = jnp.sqrt(1.0 + sy * sy)
+    sliding = magic_formula(s_slide, car) * sy / s_slide
+    share = jnp.where(x >= 1.0, sliding, jnp.maximum(rolling, sliding))
+    return grip * share * jnp.sign(alpha)
+
+
+def _dynamic_yaw(st: CarState, u: jax.Array, delta: jax.Array, n_front: jax.Array,
+                 n_rear: jax.Array, x_front: jax.Array, x_rear: jax.Array, mu: jax.Array,
+                 car: CarParams, dt: jax.Array
+                 ) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """The dynamic bicycle over one step (``DYN_SUBSTEPS`` Euler substeps): (yaw change,
+    v, yaw rate, forward speed change from the lateral forces), blended with the kinematic
+    bicycle at low speed."""
+    m = car.mass
+    a = car.rear_weight * car.wheelbase  # CG to the front axle
+    b = (1.0 - car.rear_weight) * car.wheelbase
+    grip_f, grip_r = mu * jnp.maximum(n_front, 0.0), mu * jnp.maximum(n_rear, 0.0)
+    cos_d, sin_d = jnp.cos(delta), jnp.sin(delta)
+    h = dt / DYN_SUBSTEPS
+    v, r, uk, dyaw = st.v, st.yaw_rate, u, jnp.zeros_like(u)
+    for _ in range(DYN_SUBSTEPS):
+        us = jnp.maximum(uk, 1.0)
+        fyf = _axle_lateral(grip_f, delta - jnp.arctan2(v + a * r, us), x_front, car)
+        fyr = _axle_lateral(grip_r, -jnp.arctan2(v - b * r, us), x_rear, car)
+        dv = (fyf * cos_d + fyr) / m - uk * r
+        dr = (a * fyf * cos_d - b * fyr) / car.yaw_inertia
+        du = v * r - fyf * sin_d / m
+        v, r, uk = v + h * dv, r + h * dr, uk + h * du
+        dyaw = dyaw + h * r
+    w = jnp.clip((u - DYN_BLEND_MS[0]) / (DYN_BLEND_MS[1] - DYN_BLEND_MS[0]), 0.0, 1.0)
+    r_kin = u * jnp.tan(delta) / car.wheelbase
+    return (w * dyaw + (1.0 - w) * dt * r_kin, w * v + (1.0 - w) * b * r_kin,
+            w * r + (1.0 - w) * r_kin, w * (uk - u))
+
+
 def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
              off_road: jax.Array | bool = False) -> CarState:
     """Advance the car by ``dt`` under a clipped action (steer, accel, brake); ``off_road``
@@ -474,16 +572,29 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
         n_front = (1.0 - car.rear_weight) * m * G + (car.downforce - car.rear_downforce) * u2
         f_scrub = jnp.minimum(car.cornering_stiffness * n_front * alpha, mu * n_front) \
             * jnp.sin(alpha) * (u > 1.0)
-    l_r = (1.0 - car.rear_weight) * car.wheelbase
-    v_star = r * (l_r - car.slip_gain * u2)
-    tau = jnp.maximum(car.slip_tau, dt)
-    a_lat = jnp.clip(u * r + (v_star - v) / tau, -a_lat_max, a_lat_max)
-    du = (f_long - f_resist - f_scrub) / m + (v - v_star) * r  # steady sideslip: no cost
-    dv = a_lat - u * r
-    u_new = jnp.maximum(u + dt * du, 0.0)
-    v_new = v + dt * dv
+    if car.dynamic:  # the axles' tyre forces turn the car (module docstring)
+        transfer = car.cg_height / car.wheelbase * f_long
+        n_front = (1.0 - car.rear_weight) * m * G + (car.downforce - car.rear_downforce) * u2 \
+            - transfer
+        n_rear_d = n_rear + transfer
+        brake_f = f_brake_req * car.brake_front
+        x_front = brake_f / jnp.maximum(mu * n_front, 1.0)
+        x_rear = jnp.abs(f_engine - (f_brake_req - brake_f)) / jnp.maximum(mu * n_rear_d, 1.0)
+        dyaw, v_new, r, du_lat = _dynamic_yaw(st, u, delta, n_front, n_rear_d, x_front,
+                                              x_rear, mu, car, dt)
+        u_new = jnp.maximum(u + dt * (f_long - f_resist) / m + du_lat, 0.0)
+        yaw = st.yaw + dyaw
+    else:
+        l_r = (1.0 - car.rear_weight) * car.wheelbase
+        v_star = r * (l_r - car.slip_gain * u2)
+        tau = jnp.maximum(car.slip_tau, dt)
+        a_lat = jnp.clip(u * r + (v_star - v) / tau, -a_lat_max, a_lat_max)
+        du = (f_long - f_resist - f_scrub) / m + (v - v_star) * r  # steady sideslip: no cost
+        dv = a_lat - u * r
+        u_new = jnp.maximum(u + dt * du, 0.0)
+        v_new = v + dt * dv
+        yaw = st.yaw + dt * r
     v_new = jnp.where(u_new < 0.1, 0.0, v_new)
-    yaw = st.yaw + dt * r
     c, s = jnp.cos(yaw), jnp.sin(yaw)
     x = st.x + dt * (u_new * c - v_new * s)
     y = st.y + dt * (u_new * s + v_new * c)

@@ -45,15 +45,25 @@ from flax import struct
 
 from sim_track import obs as obs_lib
 from sim_track import rules as rules_lib
-from sim_track.car import (CarParams, CarState, car_at_speed, car_step, default_car,
-                           scale_car, with_tyre_slip)
+from sim_track.car import (
+    DYNAMIC_SPREAD_FIELDS,
+    SPREAD_FIELDS,
+    CarParams,
+    CarState,
+    car_at_speed,
+    car_step,
+    default_car,
+    scale_car,
+    with_dynamics,
+    with_tyre_slip,
+)
 from sim_track.car import car_spread as spread_pairs
 from sim_track.sensors import centreline_pose, localise, rangefinders, wrap_angle
 from sim_track.tracks import Track, load_track, pad_track
 
 MS_TO_KMH = 3.6
 # default_params keywords of the JAX car alone (TORCS has its own tyres and yaw dynamics)
-JAX_CAR_OPTIONS = ("tyre_slip", "car_spread")
+JAX_CAR_OPTIONS = ("tyre_slip", "dynamic", "car_spread")
 GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0  # the flying starts' speed sequence
 FLYING_N_STARTS = 1024  # start points of flying starts (Aalborg: one per 2.5 m)
 
@@ -171,6 +181,7 @@ class SimTrackEnv:
         barrier_track_pos: float | None = None,
         gear_down_margin_kmh: float | None = None,
         tyre_slip: bool | None = None,
+        dynamic: bool | None = None,
         car_spread: float | dict[str, float] | None = None,
     ) -> EnvParams:
         """Build EnvParams (host side, once): track by name/path or a :class:`Track`.
@@ -181,8 +192,10 @@ class SimTrackEnv:
         (not None) replaces the car's gearbox hysteresis (``sim_track.gearbox``);
         ``tyre_slip`` (not None) switches the car's tyre slip effects on or off (yaw lag,
         front-tyre scrub, brake lock: ``sim_track.car.with_tyre_slip``; a JAX-car option,
-        TORCS has its own tyres); ``car_spread`` (a relative spread, or {field: spread})
-        randomises car constants per episode (module docstring; a JAX-car option).
+        TORCS has its own tyres); ``dynamic`` (not None) switches the dynamic bicycle on or
+        off (axle tyre forces, yaw inertia: ``sim_track.car.with_dynamics``); ``car_spread``
+        (a relative spread, or {field: spread}) randomises car constants per episode (module
+        docstring; a JAX-car option).
         """
         trk = load_track(track) if isinstance(track, str) else track
         angles = np.asarray(rangefinder_angles_deg, dtype=np.float64)
@@ -205,6 +218,8 @@ class SimTrackEnv:
             car = car.replace(gear_down_margin_kmh=jnp.float32(gear_down_margin_kmh))
         if tyre_slip is not None:
             car = with_tyre_slip(car, bool(tyre_slip))
+        if dynamic is not None:
+            car = with_dynamics(car, bool(dynamic))
         f = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
         params = EnvParams(
             track=trk, car=car, rangefinder_angles=f(np.radians(angles)), dt=f(dt),
@@ -216,7 +231,8 @@ class SimTrackEnv:
             start_seg=jnp.zeros((n_starts,), jnp.int32), start_s=jnp.zeros((n_starts,)),
             start_pose=jnp.zeros((n_starts, 3)), start_u=jnp.zeros((n_starts,)),
             start_obs=jnp.zeros((n_starts, obs_lib.OBS_DIM)),
-            car_spread=spread_pairs(car_spread),
+            car_spread=spread_pairs(car_spread, DYNAMIC_SPREAD_FIELDS if car.dynamic
+                                    else SPREAD_FIELDS),
         )
         frac = np.arange(n_starts) / n_starts if random_start else np.zeros(n_starts)
         speed = (np.arange(n_starts) * GOLDEN % 1.0) * start_speed_kmh / MS_TO_KMH
