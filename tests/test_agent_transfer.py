@@ -54,3 +54,19 @@ def test_an_agent_trained_with_tyre_slip_drives_on_both_backends(tmp_path):
     assert [r["env"] for r in rows] == [{"gear_down_margin_kmh": 3.0, "tyre_slip": True}] * 3
     assert all(r["torcs_alpine_distance_m"] > 0 for r in rows)
     assert learning.torcs_options(rows[0]["env"]) == {"gear_down_margin_kmh": 3.0}
+
+
+def test_the_summary_counts_laps_and_the_80_percent_bar():
+    def row(ja, ta, jb, tb):
+        return {"jaxsim_aalborg_distance_m": ja, "torcs_aalborg_distance_m": ta,
+                "jaxsim_aalborg_lap": ja > 2587, "torcs_aalborg_lap": ta > 2587,
+                "jaxsim_alpine_distance_m": jb, "torcs_alpine_distance_m": tb,
+                "jaxsim_alpine_lap": False, "torcs_alpine_lap": False}
+
+    s = agent_transfer.summary([row(3000, 3100, 100, 70), row(3000, 500, 100, 90),
+                                row(200, 190, 0, 0)])
+    assert s["aalborg"] == {"whales": 3, "laps_jaxsim": 2, "laps_torcs": 1,
+                            "torcs_at_least_80pct": 2, "median_torcs_over_jaxsim": 0.95,
+                            "median_torcs_m": 500.0}
+    assert s["alpine"]["torcs_at_least_80pct"] == 2 and s["alpine"]["laps_torcs"] == 0
+    assert "| aalborg | 3 | 2 | 1 | 2 | 0.95 | 500 |" in agent_transfer.summary_markdown(s)

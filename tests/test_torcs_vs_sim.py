@@ -122,13 +122,18 @@ def test_hysteresis_gear_policy_keeps_its_last_gear():
     assert [plain({"speedX": [v]}) for v in speeds] == [1, 2, 1, 1, 1, 3, 2, 4, 1]
 
 
-def test_the_scrub_car_weaves_as_real_torcs_does():
+@pytest.fixture(scope="module")
+def weaving_rows():
+    from benchmarks.sim_vs_torcs import weaving
+
+    return weaving(quick=True)[0]
+
+
+def test_the_scrub_car_weaves_as_real_torcs_does(weaving_rows):
     """A steer square wave at accel 0.9 (the trained agents' bang-bang steering): with the
     tyre scrub the JAX car's speed after 11.5 s is within 10 % of TORCS's on every wave and
     closer than the default car's; without the wave both cars agree."""
-    from benchmarks.sim_vs_torcs import weaving
-
-    rows = {r["name"]: r for r in weaving(quick=True)[0]}
+    rows = {r["name"]: r for r in weaving_rows}
     scrub = [r for n, r in rows.items() if n.endswith("(JAX car with tyre slip)")]
     plain = [r for n, r in rows.items() if n.endswith("(default JAX car)")]
     assert len(scrub) == len(plain) == 5
@@ -136,3 +141,11 @@ def test_the_scrub_car_weaves_as_real_torcs_does():
     assert plain[0]["ok"] and plain[0]["name"].startswith("no weaving")
     for s, p in zip(scrub[1:], plain[1:], strict=True):
         assert s["torcs"] == p["torcs"] and s["rel_error"] < p["rel_error"]
+
+
+def test_the_dynamic_car_weaves_as_real_torcs_does(weaving_rows):
+    """The dynamic bicycle (TORCS's own tyre and inertia constants, nothing fitted): the
+    same steer square waves leave it within 10 % of TORCS's speed on every wave."""
+    rows = [r for r in weaving_rows if r["name"].endswith("(JAX car with the dynamic bicycle)")]
+    assert len(rows) == 5 and all(r["ok"] for r in rows), rows
+    assert rows[-1]["torcs"] < 0.8 * rows[0]["torcs"]  # the widest wave costs TORCS > 20 %
