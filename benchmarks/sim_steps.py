@@ -127,12 +127,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--track", default="aalborg")
     ap.add_argument("--host-devices", type=int, default=1,
                     help="split each batch over this many XLA host devices (one per core)")
+    ap.add_argument("--car", choices=("default", "tyre_slip", "dynamic"), default="default",
+                    help="the JAX car option to time (sim_track.car: with_tyre_slip, "
+                    "with_dynamics); other than default, the default car is timed too at batch "
+                    "1024 in the same process and the ratio written (sim_steps_CAR.json)")
     args = ap.parse_args(argv)
     if args.host_devices > 1:  # before the CPU backend starts
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
                                    f" --xla_force_host_platform_device_count={args.host_devices}")
     env = SimTrackEnv()
-    params = env.default_params(args.track, max_steps=5000, random_start=True)
+    car_kw = {} if args.car == "default" else {args.car: True}
+    params = env.default_params(args.track, max_steps=5000, random_start=True, **car_kw)
     batches = (1, 8, 64, 1024) if args.quick else (1, 8, 64, 1024, 4096)
     repeats = 3 if args.quick else 5
     rows = []
@@ -148,12 +153,24 @@ def main(argv: list[str] | None = None) -> None:
                      "car_steps_per_cpu_s": b * steps / cpu})
         print(f"batch {b:5d}: {rate:12,.0f} car-steps/s  ({steps} steps in {sec:.3f} s; "
               f"{b * steps / cpu:,.0f} per CPU-second)")
+    baseline = None
+    if car_kw:  # the default car at batch 1024, same process, for the ratio
+        b = 1024
+        steps = max(200, min(4000, 400_000 // b)) if not args.quick else max(100, 100_000 // b // 2)
+        plain = env.default_params(args.track, max_steps=5000, random_start=True)
+        sec, _ = _time(_rollout_fn(env, plain, b, steps), jax.random.key(0), repeats)
+        rate = next(r["car_steps_per_s"] for r in rows if r["batch"] == b)
+        baseline = {"batch": b, "default_car_steps_per_s": b * steps / sec,
+                    "ratio": rate / (b * steps / sec)}
+        print(f"default car, batch 1024: {b * steps / sec:12,.0f} car-steps/s; "
+              f"{args.car} / default: {baseline['ratio']:.3f}")
     prof = _profile(env, params, 1024, 50 if args.quick else 200, repeats)
     for k, v in prof.items():
         print(f"  {k:14s} {v}")
     result = {
         "benchmark": "sim_steps", "track": args.track, "quick": args.quick,
-        "host_devices": args.host_devices, "rows": rows, "profile_batch_1024": prof,
+        "host_devices": args.host_devices, "car": args.car, "rows": rows,
+        "baseline_default_car": baseline, "profile_batch_1024": prof,
         "targets": {"batch_1024": 500_000, "batch_1": 20_000},
         "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                     "jax": jax.__version__, "backend": jax.default_backend(),
@@ -163,6 +180,8 @@ def main(argv: list[str] | None = None) -> None:
     }
     out = RESULTS if args.host_devices == 1 else RESULTS.with_name(
         f"sim_steps_{args.host_devices}dev.json")
+    if car_kw:
+        out = out.with_name(out.stem + f"_{args.car}.json")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {out}")

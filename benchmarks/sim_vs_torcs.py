@@ -328,6 +328,9 @@ HYST_AGENT_WHALE = 1
 # the same with the JAX car's tyre slip too (--tyre-slip); whale 1, the first to lap Aalborg
 SLIP_AGENT = AGENT.with_name("learning_slip3_sfpb_ref_rules_buf300k_300k.agent.msgpack")
 SLIP_AGENT_WHALE = 1
+# trained on the dynamic bicycle (--dynamic-car, seeds 0-5), 300k; whale 1, the first to lap
+DYN_AGENT = AGENT.parent / "dynamic" / "learning_dyn6_sfpb_ref_rules_300000.agent.msgpack"
+DYN_AGENT_WHALE = 1
 
 
 def agent_closed_loop(quick: bool, agent_path: Path = AGENT, whale: int = AGENT_WHALE
@@ -388,19 +391,21 @@ def transfer_ratio_metric(name: str, torcs_m: float, jax_m: float) -> dict[str, 
 
 
 def agent_transfer(quick: bool, agent_path: Path = AGENT, whale: int = AGENT_WHALE,
-                   margin: float = 0.0, slip: bool = False) -> list[dict[str, Any]]:
+                   margin: float = 0.0, car: str = "") -> list[dict[str, Any]]:
     """The trained agent's greedy episode from the start line of each track in both backends
     (the paper's rules; up to 10,000 steps, --quick 2,000), as benchmarks.agent_transfer
     drives it, with ``margin`` km/h of gearbox hysteresis in both: TORCS's distance against
-    the JAX car's."""
+    the JAX car's. ``car``: the JAX car option it was trained with ("tyre_slip" or
+    "dynamic"; "": the run's car)."""
     from benchmarks.agent_transfer import drive
 
     n = 2_000 if quick else 10_000
     kw = ({"gear_down_margin_kmh": margin} if margin else {}) | (
-        {"tyre_slip": True} if slip else jax_env_kw())
+        {car: True} if car else jax_env_kw())
     row = drive(agent_path, n, kw)[whale]
     tag = f", both gearboxes with {margin:g} km/h of hysteresis" if margin else ""
-    tag += ", trained and driven on the JAX car with tyre slip" if slip else ""
+    tag += {"tyre_slip": ", trained and driven on the JAX car with tyre slip",
+            "dynamic": ", trained and driven on the JAX car's dynamic bicycle", "": ""}[car]
     return [transfer_ratio_metric(
         f"trained agent, {name}, greedy from the line ({n:,} steps at most){tag}: distance",
         row[f"torcs_{key}_distance_m"], row[f"jaxsim_{key}_distance_m"])
@@ -785,7 +790,9 @@ def main() -> None:
     metrics += agent
     metrics += agent_transfer(args.quick)
     metrics += agent_transfer(args.quick, HYST_AGENT, HYST_AGENT_WHALE, HYSTERESIS_KMH)
-    metrics += agent_transfer(args.quick, SLIP_AGENT, SLIP_AGENT_WHALE, HYSTERESIS_KMH, True)
+    metrics += agent_transfer(args.quick, SLIP_AGENT, SLIP_AGENT_WHALE, HYSTERESIS_KMH,
+                              "tyre_slip")
+    metrics += agent_transfer(args.quick, DYN_AGENT, DYN_AGENT_WHALE, HYSTERESIS_KMH, "dynamic")
     traces.update(agent_traces)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     plot_dir = RESULTS.parent / f"sim_vs_torcs{suffix}" if suffix else RESULTS.parent

@@ -70,3 +70,20 @@ def test_the_summary_counts_laps_and_the_80_percent_bar():
                             "median_torcs_m": 500.0}
     assert s["alpine"]["torcs_at_least_80pct"] == 2 and s["alpine"]["laps_torcs"] == 0
     assert "| aalborg | 3 | 2 | 1 | 2 | 0.95 | 500 |" in agent_transfer.summary_markdown(s)
+
+
+def test_an_agent_trained_on_the_dynamic_car_gets_past_aalborgs_first_corners_in_torcs(tmp_path):
+    """The dynamic bicycle reaches the JAX car and not TORCS; an agent trained on it
+    (sim_vs_torcs's DYN_AGENT: it laps Aalborg in both backends over 10,000 steps) drives
+    past corner 3 (~490 m, where the agents trained on the kinematic cars spin in TORCS) in
+    2,000 greedy steps, in TORCS at least 80 % of its distance on the JAX car."""
+    from benchmarks.sim_vs_torcs import DYN_AGENT, DYN_AGENT_WHALE
+
+    out = tmp_path / "d.json"
+    assert agent_transfer.main([str(DYN_AGENT), "--max-steps", "2000", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["agents"]
+    assert rows[0]["env"] == {"dynamic": True, "gear_down_margin_kmh": 3.0}
+    assert learning.torcs_options(rows[0]["env"]) == {"gear_down_margin_kmh": 3.0}
+    r = rows[DYN_AGENT_WHALE]
+    assert r["jaxsim_aalborg_distance_m"] > 600.0 and r["torcs_aalborg_distance_m"] > 600.0
+    assert r["torcs_aalborg_distance_m"] >= 0.8 * r["jaxsim_aalborg_distance_m"]
