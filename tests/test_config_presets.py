@@ -54,6 +54,7 @@ def test_comma_separated_widths_and_bad_types():
         ({"space": "tiny"}, r"'space'.*allowed: wide, paper"),
         ({"optimizer": "cmaes"}, r"'optimizer'.*allowed: woa, random, pso, tpe"),
         ({"noise": "pink"}, r"'noise'.*allowed: annealed, torcs, lillicrap, none"),
+        ({"jax_car": "bicycle"}, r"'jax_car'.*allowed: kinematic, tyre_slip, dynamic"),
         ({"train_track": "monza"}, r"'train_track'.*unknown track 'monza'.*aalborg, alpine-1"),
         ({"val_track": "nope.xml"}, r"'val_track'.*allowed: aalborg, alpine-1"),
         ({"n_whales": 1}, r"'n_whales'.*>= 2"),

@@ -273,6 +273,11 @@ def test_engine_passes_random_start_per_purpose():
         gear._env(gear.env_factory, cfg.train_track, cfg.max_steps, 2, purpose)
     assert [c[4].get("gear_down_margin_kmh") for c in calls] == [3.0, 3.0, 3.0]
     calls.clear()
+    dyn = experiment.Engine(cfg.replace(jax_car="dynamic"), env_factory=factory)
+    for purpose in ("train", "validate", "drive"):
+        dyn._env(dyn.env_factory, cfg.train_track, cfg.max_steps, 2, purpose)
+    assert [c[4].get("dynamic") for c in calls] == [True, True, True]
+    calls.clear()
     fly = experiment.Engine(cfg.replace(start_speed_kmh=150.0, val_random_start=False),
                             env_factory=factory)
     fly._env(fly.env_factory, cfg.train_track, cfg.max_steps, 2, "train")

@@ -8,7 +8,7 @@ from typing import Any
 
 import torcs_bridge
 from ddpg_jax.env_api import vmap_env
-from sim_track.env import SimTrackEnv
+from sim_track.env import JAX_CAR_OPTIONS, SimTrackEnv
 from sim_track.tracks import load_track
 from woa_jax.experiment import config as cfgmod
 from woa_jax.experiment.config import ExperimentConfig
@@ -31,7 +31,9 @@ def jaxsim_env(track: str, max_steps: int, n: int, purpose: str,
 
 def torcs_env(track: str, max_steps: int, n: int, purpose: str, **rules: Any
               ) -> tuple[Any, Any]:
-    """Real TORCS (torcs_bridge): n instances stepped as one batch: (benv, env_params)."""
+    """Real TORCS (torcs_bridge): n instances stepped as one batch: (benv, env_params); the
+    JAX car's own options (``sim_track.env.JAX_CAR_OPTIONS``) do not apply to it."""
+    rules = {k: v for k, v in rules.items() if k not in JAX_CAR_OPTIONS}
     return torcs_bridge.make_batch_env(track=track, max_steps=max_steps, n=n, purpose=purpose,
                                        **rules)
 
@@ -49,9 +51,10 @@ def track_lengths(cfg: ExperimentConfig) -> dict[str, float]:
 
 def car_options(cfg: ExperimentConfig) -> dict[str, Any]:
     """The env factories' car keywords of `cfg` (none at the defaults): every env of a run
-    gets them, and the saved agents record them."""
+    gets them (TORCS drops the JAX car's own), and the saved agents record them."""
     m = cfg.gear_down_margin_kmh
-    return {"gear_down_margin_kmh": m} if m else {}
+    return ({"gear_down_margin_kmh": m} if m else {}) | (
+        {} if cfg.jax_car == "kinematic" else {cfg.jax_car: True})
 
 
 def env_rules(cfg: ExperimentConfig) -> dict[str, Any]:

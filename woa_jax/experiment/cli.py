@@ -117,6 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
             kw["choices"] = cfgmod.WARMUP_ACTIONS
         elif f == "optimizer":
             kw["choices"] = OPTIMIZERS
+        elif f == "jax_car":
+            kw["choices"] = cfgmod.JAX_CARS
         elif isinstance(default, bool):
             kw.update(action="store_const", const=True)
         elif isinstance(default, int):

@@ -34,6 +34,7 @@ BACKENDS = ("jaxsim", "torcs")
 NOISES = ("annealed", "torcs", "lillicrap", "none")
 WARMUP_ACTIONS = ("policy", "uniform")
 EPISODE_RULES = ("paper", "reference")  # sim_track.rules.RULE_SETS
+JAX_CARS = ("kinematic", "tyre_slip", "dynamic")  # sim_track.car's models of the JAX car
 SHIPPED_TRACKS = ("aalborg", "alpine-1")
 # Options that do not change results; they may differ on --resume.
 NON_RESULT_KEYS = ("run_dir", "checkpoint_every_s", "progress")
@@ -64,6 +65,7 @@ class ExperimentConfig:
     episode_rules: str = "paper"  # sim_track.rules: when an episode ends (both backends)
     no_progress_steps: int = -1  # -1 = the rule set's own
     gear_down_margin_kmh: float = 0.0  # the shared gearbox's hysteresis (both backends)
+    jax_car: str = "kinematic"  # the JAX car's model (jaxsim only; TORCS has its own car)
     val_episodes: int = 10
     val_max_steps: int = 10_000
     val_random_start: bool = False  # validation episodes start anywhere (jaxsim)
@@ -140,6 +142,12 @@ HELP = {
     "the default: gym_torcs' rule, which hunts between two gears at a threshold under a "
     "held small brake; 3 makes the JAX car's launch and pedal traces match TORCS's, see "
     "benchmarks.sim_vs_torcs)",
+    "jax_car": "the JAX car's model (--backend jaxsim; TORCS drives its own car): kinematic "
+    "(the default: a kinematic bicycle with a grip limit) | tyre_slip (plus a yaw lag, "
+    "front-tyre scrub and brakes that lock under throttle) | dynamic (axle tyre forces from "
+    "TORCS's magic formula and yaw inertia: the car spins as TORCS's does, and more of the "
+    "laps its agents learn hold in TORCS, see benchmarks.agent_transfer; half the env "
+    "steps per second)",
     "no_progress_steps": "override the rule set's no-progress rule: end an episode after "
     "this many consecutive steps below 5 km/h of progress (0 = never; -1 = the set's own)",
     "random_start": "start each training episode at one of 64 points along the track "
@@ -414,6 +422,7 @@ def validate(cfg: ExperimentConfig) -> None:
     _choice("noise", cfg.noise, NOISES)
     _choice("warmup_actions", cfg.warmup_actions, WARMUP_ACTIONS)
     _choice("episode_rules", cfg.episode_rules, EPISODE_RULES)
+    _choice("jax_car", cfg.jax_car, JAX_CARS)
     _positive(cfg, ("no_progress_steps",), -1)
     if not 0.0 <= cfg.gear_down_margin_kmh <= 20.0:
         raise ConfigError("option 'gear_down_margin_kmh': km/h from 0 (no hysteresis) to 20, "
