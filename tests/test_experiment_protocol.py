@@ -302,3 +302,15 @@ def test_pipeline_with_each_baseline_optimizer(full_run, tmp_path, name):
     assert res is None
     res, _ = _run(cfg, tmp_path / "cut", resume=True)
     assert json.dumps(_comparable(res)) == json.dumps(_comparable(ref))
+
+
+def test_the_torcs_factory_drops_the_jax_cars_own_options(monkeypatch):
+    from woa_jax.experiment import backends
+
+    got = {}
+    monkeypatch.setattr(backends.torcs_bridge, "make_batch_env",
+                        lambda **kw: got.update(kw) or ("benv", "params"))
+    assert backends.torcs_env("aalborg", 100, 2, "validate", dynamic=True, tyre_slip=True,
+                              gear_down_margin_kmh=3.0, rules="paper") == ("benv", "params")
+    assert got == {"track": "aalborg", "max_steps": 100, "n": 2, "purpose": "validate",
+                   "gear_down_margin_kmh": 3.0, "rules": "paper"}
