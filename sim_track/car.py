@@ -42,6 +42,18 @@ left in a gear shift; engine speed omega; the four wheel speeds. One step of ``d
   ``N_f`` the front load): a weaving steer costs speed, as in TORCS; and the brake force is
   not capped at the grip before the drive is subtracted (``F_long = clip(F_d - brake *
   brake_force, +/- F_grip)``), so a pedal above the grip locks the wheels under throttle too.
+- Dynamic bicycle (optional, the static switch ``dynamic``: ``with_dynamics``; off in
+  ``default_car``, exclusive with the tyre slip): the yaw rate and sideslip come from the
+  axles' lateral forces instead of the kinematic bicycle. With ``a``, ``b`` the CG's
+  distances to the front and rear axles, slip angles ``alpha_f = delta - atan2(v + a r, u)``,
+  ``alpha_r = -atan2(v - b r, u)`` and axle loads ``N`` (static, aero, the longitudinal load
+  transfer), each axle gives ``F_y = mu N MF(|sin alpha|) sqrt(1 - x^2) sign(alpha)`` with
+  ``MF`` TORCS's magic formula (``magic_formula``) and ``x`` the axle's longitudinal force
+  over its grip (the rear's drive and brake, the front's brake); at ``x >= 1`` its wheels
+  spin or lock and it slides with ``mu N MF(s) sin(alpha) / s``, ``s = sqrt(1 + sin^2
+  alpha)``. Then ``m (dv/dt + u r) = F_yf cos(delta) + F_yr``, ``I_z dr/dt = a F_yf
+  cos(delta) - b F_yr`` and ``du/dt`` gains ``v r - F_yf sin(delta) / m``, integrated in
+  ``DYN_SUBSTEPS`` Euler substeps; below 3 m/s the kinematic bicycle, blended up to 6.
 - Surface: ``car_step(..., off_road=True)`` (the env passes |trackPos| > 1 of the previous
   step) uses ``mu_offroad`` and ``rolling_offroad`` instead of ``mu`` and ``rolling``: the
   road's asphalt against the grass beside it, scaled as TORCS does (see below).
@@ -371,8 +383,8 @@ def car_spread(spread: float | dict[str, float] | None,
         raise ValueError("car_spread: a relative spread (float) or a {car constant: spread} "
                          f"mapping, got {spread!r}")
     scalars = sorted(f.name for f in dataclasses.fields(CarParams)
-                     if f.name not in ("gear_ratios", "gear_eff", "torque_omega", "torque",
-                                       "tyre_slip"))
+                     if f.metadata.get("pytree_node", True)  # not the static switches
+                     and f.name not in ("gear_ratios", "gear_eff", "torque_omega", "torque"))
     out = []
     for name, v in items.items():
         if name not in scalars:

@@ -74,6 +74,7 @@ def test_an_episode_keeps_its_car_and_the_next_one_draws_anew():
 @pytest.mark.parametrize("bad, says", [
     (1.5, "from 0 to 0.9"), ({"grip": 0.1}, "not a scalar car constant; allowed"),
     ({"gear_ratios": 0.1}, "not a scalar car constant"), ({"mu": -0.1}, "car_spread['mu']"),
+    ({"dynamic": 0.1}, "not a scalar car constant"), ({"tyre_slip": 0.1}, "not a scalar"),
     ("0.2", "a relative spread (float) or a {car constant: spread} mapping"),
     (True, "a relative spread"),
 ])
@@ -81,3 +82,11 @@ def test_bad_spreads_name_the_field_and_the_allowed_values(bad, says):
     with pytest.raises(ValueError) as e:
         ENV.default_params(car_spread=bad)
     assert says in str(e.value)
+
+
+def test_the_dynamic_car_spreads_its_own_constants():
+    p = ENV.default_params(dynamic=True, car_spread=0.2)
+    assert tuple(n for n, _ in p.car_spread) == tuple(sorted(car_lib.DYNAMIC_SPREAD_FIELDS))
+    _, st = ENV.reset(jax.random.key(3), p)
+    car = car_lib.scale_car(p.car, tuple(n for n, _ in p.car_spread), st.car_scale)
+    assert car.dynamic and float(car.yaw_inertia) != float(p.car.yaw_inertia)
