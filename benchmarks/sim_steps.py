@@ -120,6 +120,11 @@ def _profile(env: SimTrackEnv, params, batch: int, steps: int, repeats: int) -> 
     return out
 
 
+def _steps(batch: int, quick: bool) -> int:
+    """Rollout length for a batch size (about 400k car-steps a run; --quick an eighth of that)."""
+    return max(100, 100_000 // batch // 2) if quick else max(200, min(4000, 400_000 // batch))
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the benchmark and write its JSON."""
     ap = argparse.ArgumentParser(description=__doc__)
@@ -143,7 +148,7 @@ def main(argv: list[str] | None = None) -> None:
     rows = []
     load0 = os.getloadavg()
     for b in batches:
-        steps = max(200, min(4000, 400_000 // b)) if not args.quick else max(100, 100_000 // b // 2)
+        steps = _steps(b, args.quick)
         devices = args.host_devices if b % args.host_devices == 0 else 1
         fn = _rollout_fn(env, params, b, steps, devices)
         sec, cpu = _time(fn, jax.random.key(0), repeats)
@@ -156,7 +161,7 @@ def main(argv: list[str] | None = None) -> None:
     baseline = None
     if car_kw:  # the default car at batch 1024, same process, for the ratio
         b = 1024
-        steps = max(200, min(4000, 400_000 // b)) if not args.quick else max(100, 100_000 // b // 2)
+        steps = _steps(b, args.quick)
         plain = env.default_params(args.track, max_steps=5000, random_start=True)
         sec, _ = _time(_rollout_fn(env, plain, b, steps), jax.random.key(0), repeats)
         rate = next(r["car_steps_per_s"] for r in rows if r["batch"] == b)

@@ -165,6 +165,9 @@ MAX_PRESSURE_PA = 29000e3  # Brake System/max pressure (kPa)
 BRAKE_FRONT_SHARE = 0.54  # Brake System/front-rear brake repartition
 BRAKE_FRONT = (0.380, 50e-4, 0.4)  # Front * Brake/disk diameter (m), piston area (m2), mu
 BRAKE_REAR = (0.330, 25e-4, 0.4)  # Rear * Brake/disk diameter, piston area, mu
+BODY_LENGTH_M, BODY_WIDTH_M = 4.52, 1.94  # Car/body length, body width
+MASS_REPARTITION = 0.62  # Car/mass repartition coefficient (car.cpp's k of the inertia)
+DYNAMIC_FRICTION = 0.8  # */Wheel/dynamic friction (80 %: the magic formula's R factor)
 CX, FRONT_AREA = 0.35, 1.92  # Aerodynamics/Cx, front area (m2)
 FRONT_CLIFT, REAR_CLIFT = 0.69, 0.7  # Aerodynamics/front Clift, rear Clift
 FRONT_WING = (0.25, 6.0)  # Front Wing/area (m2), angle (deg)
@@ -180,21 +183,25 @@ R_FRONT, R_REAR = _radius(FRONT_TYRE), _radius(REAR_TYRE)  # 0.3306 m, 0.3276 m
 WHEELBASE_M = FRONT_AXLE_X - REAR_AXLE_X  # 2.64 m
 
 
-def _brake_force_n() -> float:
-    """Full-pedal brake force at the contact patches: per wheel pressure x piston area x pad
-    mu x disk radius / wheel radius (TORCS's brake.cpp), front and rear pairs."""
+def _brake_pair_forces_n() -> tuple[float, float]:
+    """Full-pedal brake force at the contact patches of the front and of the rear pair: per
+    wheel pressure x piston area x pad mu x disk radius / wheel radius (TORCS's brake.cpp)."""
     front = 2 * MAX_PRESSURE_PA * BRAKE_FRONT_SHARE * BRAKE_FRONT[1] * BRAKE_FRONT[2] \
         * BRAKE_FRONT[0] / 2 / R_FRONT
     rear = 2 * MAX_PRESSURE_PA * (1 - BRAKE_FRONT_SHARE) * BRAKE_REAR[1] * BRAKE_REAR[2] \
         * BRAKE_REAR[0] / 2 / R_REAR
+    return front, rear
+
+
+def _brake_force_n() -> float:
+    """The full-pedal brake force of both pairs."""
+    front, rear = _brake_pair_forces_n()
     return front + rear  # ~49 kN: far above the grip, so a full pedal locks the wheels
 
 
 def _brake_front_share() -> float:
-    """The front pair's share of the full-pedal brake force (the terms of _brake_force_n)."""
-    front = 2 * MAX_PRESSURE_PA * BRAKE_FRONT_SHARE * BRAKE_FRONT[1] * BRAKE_FRONT[2] \
-        * BRAKE_FRONT[0] / 2 / R_FRONT
-    return front / _brake_force_n()
+    """The front pair's share of the full-pedal brake force."""
+    return _brake_pair_forces_n()[0] / _brake_force_n()
 
 
 # Fitted to real TORCS (benchmarks/sim_vs_torcs.py measures the traces): least squares on
@@ -303,8 +310,8 @@ CORNERING_STIFFNESS = 10.0
 #   or lock and slide, and the axle's lateral force is what TORCS's slip vector gives then,
 #   F(s) sin(alpha) / s with s = sqrt(1 + sin^2 alpha) (so a spinning rear lets go and the car
 #   spins, as TORCS's does on corner exits under full throttle).
-YAW_INERTIA = MASS_KG * (1.94 ** 2 + 0.62 ** 2 * 4.52 ** 2) / 12.0
-MF_C = 2.0 - math.asin(0.8) * 2.0 / math.pi
+YAW_INERTIA = MASS_KG * (BODY_WIDTH_M ** 2 + MASS_REPARTITION ** 2 * BODY_LENGTH_M ** 2) / 12.0
+MF_C = 2.0 - math.asin(DYNAMIC_FRICTION) * 2.0 / math.pi
 MF_E = 0.7
 DYN_SUBSTEPS = 5  # the axle forces are stiff at low speed: 4 ms substeps keep Euler stable
 DYN_BLEND_MS = (3.0, 6.0)  # kinematic below 3 m/s, dynamic above 6, blended between
@@ -575,19 +582,18 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     delta = st.wheel_angle + jnp.clip(steer * car.steer_lock - st.wheel_angle, -step, step)
     r_max = car.yaw_grip * a_lat_max / jnp.maximum(u, 1.0)
     r = jnp.clip(u * jnp.tan(delta) / (car.wheelbase + car.understeer * u2), -r_max, r_max)
+    n_front = (1.0 - car.rear_weight) * m * G + (car.downforce - car.rear_downforce) * u2
     f_scrub = 0.0
     if car.tyre_slip:  # the yaw lag (time constant yaw_lag * u) and the front tyres' scrub
         r = st.yaw_rate + (r - st.yaw_rate) * jnp.minimum(
             1.0, dt / jnp.maximum(car.yaw_lag * u, dt))
         alpha = jnp.abs(delta - jnp.arctan(r * (car.wheelbase + car.understeer * u2)
                                            / jnp.maximum(u, 1.0)))
-        n_front = (1.0 - car.rear_weight) * m * G + (car.downforce - car.rear_downforce) * u2
         f_scrub = jnp.minimum(car.cornering_stiffness * n_front * alpha, mu * n_front) \
             * jnp.sin(alpha) * (u > 1.0)
     if car.dynamic:  # the axles' tyre forces turn the car (module docstring)
         transfer = car.cg_height / car.wheelbase * f_long
-        n_front = (1.0 - car.rear_weight) * m * G + (car.downforce - car.rear_downforce) * u2 \
-            - transfer
+        n_front = n_front - transfer
         n_rear_d = n_rear + transfer
         brake_f = f_brake_req * car.brake_front
         x_front = brake_f / jnp.maximum(mu * n_front, 1.0)

@@ -72,6 +72,10 @@ def test_shipped_constants_still_match_the_xml():
     assert _num(root, "Brake System", "max pressure") * 1e3 == car_lib.MAX_PRESSURE_PA
     assert _num(root, "Brake System", "front-rear brake repartition") == \
         car_lib.BRAKE_FRONT_SHARE
+    assert _num(root, "Car", "body length") == car_lib.BODY_LENGTH_M
+    assert _num(root, "Car", "body width") == car_lib.BODY_WIDTH_M
+    assert _num(root, "Car", "mass repartition coefficient") == car_lib.MASS_REPARTITION
+    assert _num(root, "Rear Right Wheel", "dynamic friction") / 100 == car_lib.DYNAMIC_FRICTION
     assert _num(root, "Aerodynamics", "Cx") == car_lib.CX
     assert _num(root, "Aerodynamics", "front area") == car_lib.FRONT_AREA
     car = car_lib.default_car()
