@@ -1,18 +1,16 @@
-"""Render a track's road edges and a driven trajectory coloured by speed to a PNG (Agg)."""
+"""Render a track's road edges and a driven trajectory coloured by speed to a PNG (matplotlib's
+object API: importing this module leaves the user's backend alone)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.collections import LineCollection  # noqa: E402
-
-from sim_track.tracks import Track  # noqa: E402
+from sim_track.tracks import Track
 
 
 def track_outline(track: Track, per_segment: int = 4) -> tuple[np.ndarray, np.ndarray,
@@ -55,7 +53,8 @@ def render(track: Track, path: str | Path, trajectory: Any = None, speed_kmh: An
       The path written.
     """
     _, left, right = track_outline(track)
-    fig, ax = plt.subplots(figsize=(8, 8))
+    fig = Figure(figsize=(8, 8))
+    ax = fig.subplots()
     ax.plot(left[:, 0], left[:, 1], color="0.3", lw=0.8)
     ax.plot(right[:, 0], right[:, 1], color="0.3", lw=0.8)
     ax.plot(*left[0], "k|", ms=12)
@@ -78,5 +77,4 @@ def render(track: Track, path: str | Path, trajectory: Any = None, speed_kmh: An
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
     return path

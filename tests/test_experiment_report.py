@@ -221,3 +221,24 @@ def test_fig7_shows_the_reference_where_both_sets_score_the_same(result, tmp_pat
     assert ref.get_zorder() > opt.get_zorder()
     assert (ref.get_linestyle(), ref.get_marker()) != (opt.get_linestyle(), opt.get_marker())
     assert ref.get_markerfacecolor() == "none"
+
+
+def test_importing_the_plotting_modules_leaves_matplotlibs_backend_alone(tmp_path):
+    """The figures use matplotlib's object API (Figure + savefig): importing plots or
+    sim_track.render must not switch a notebook's backend (it was matplotlib.use("Agg"))."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import matplotlib\n"
+            "before = matplotlib.rcParams._get_backend_or_none()\n"
+            "import woa_jax.experiment.reporting.plots, sim_track.render\n"
+            "from sim_track.render import render\n"
+            "from sim_track.tracks import load_track\n"
+            f"render(load_track('aalborg'), {str(tmp_path / 'track.png')!r})\n"
+            "print(before, matplotlib.rcParams._get_backend_or_none())\n")
+    env = {**os.environ, "MPLBACKEND": "svg"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, timeout=120, check=True).stdout.split()
+    assert out == ["svg", "svg"]
+    assert (tmp_path / "track.png").read_bytes()[:4] == b"\x89PNG"  # Agg draws it all the same

@@ -1,4 +1,5 @@
-"""The run's figures as PNGs (matplotlib, Agg): paper Figs. 4, 5 and 7, WOA convergence and
+"""The run's figures as PNGs (matplotlib's object API: importing this module leaves the
+user's backend alone): paper Figs. 4, 5 and 7, WOA convergence and
 the whales' positions per iteration, all drawn from the run's `result.json` dict."""
 
 from __future__ import annotations
@@ -6,16 +7,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
-
-from ddpg_jax.config import HP_NAMES, REFERENCE_HP  # noqa: E402
-from woa_jax.experiment.hparams import HP_LABELS  # noqa: E402
-from woa_jax.experiment.reporting.report import SETS  # noqa: E402
+from ddpg_jax.config import HP_NAMES, REFERENCE_HP
+from woa_jax.experiment.hparams import HP_LABELS
+from woa_jax.experiment.reporting.report import SETS
 
 COLORS = {"optimised": "tab:blue", "reference": "tab:orange"}
 # Fig. 7's mean lines: the reference dashed with hollow squares on top, so that it shows where
@@ -25,10 +23,15 @@ MEAN_STYLE = {"optimised": dict(marker="o", ls="-", zorder=2),
 LOG_DIMS = ("actor_lr", "critic_lr", "tau")
 
 
+def _figure(figsize: tuple[float, float], *grid: int) -> tuple[Figure, Any]:
+    """A figure outside pyplot (no backend, no global figure list) and its axes."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*grid)
+
+
 def _save(fig: Any, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def best_record(result: dict[str, Any]) -> dict[str, Any]:
@@ -63,7 +66,7 @@ def fig4_fig5(result: dict[str, Any], out_dir: Path) -> None:
         ("fig4_train_reward.png", "episode_reward", "total reward per episode"),
         ("fig5_train_steps.png", "episode_steps", "steps per episode"),
     ):
-        fig, ax = plt.subplots(figsize=(7, 4))
+        fig, ax = _figure((7, 4))
         _curve(ax, r[key], label, ylabel)
         ax.set_title(f"{ylabel}: best whale's training on {result['config']['train_track']}")
         _save(fig, out_dir / name)
@@ -74,7 +77,7 @@ def fig7(result: dict[str, Any], out_dir: Path) -> None:
 
     One thin line per training seed, the mean over seeds in bold.
     """
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = _figure((11, 4), 1, 2)
     for ax, key, ylabel in ((axes[0], "episode_reward", "total reward"),
                             (axes[1], "episode_steps", "steps")):
         for which in SETS:
@@ -98,7 +101,7 @@ def convergence(result: dict[str, Any], out_dir: Path) -> None:
     """WOA convergence: best-so-far fitness, and each iteration's whales' fitness."""
     its = result["search"]["iterations"]
     name = result["config"].get("optimizer", "woa").upper()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = _figure((7, 4))
     for it in its:
         f = np.asarray(it["fitness"], float)
         f = np.where(np.isfinite(f), f, np.nan)
@@ -119,7 +122,7 @@ def whale_positions(result: dict[str, Any], out_dir: Path) -> None:
     """Each whale's value of each hyperparameter per iteration, with the reference value."""
     its = result["search"]["iterations"]
     bounds = result["search"].get("bounds", {})
-    fig, axes = plt.subplots(1, len(HP_NAMES), figsize=(16, 3.6))
+    fig, axes = _figure((16, 3.6), 1, len(HP_NAMES))
     for ax, n in zip(axes, HP_NAMES, strict=True):
         for it in its:
             v = np.asarray(it["values"][n], float)
