@@ -82,6 +82,6 @@ def test_modes_agree_and_bad_mode(monkeypatch):
         np.testing.assert_array_equal(r, results[0])
     with pytest.raises(ValueError, match="allowed"):
         hc.host_call(Recorder(), SHAPE, jnp.zeros(2), mode="fast")
-    monkeypatch.setenv(hc.MODE_ENV, "nope")
-    with pytest.raises(ValueError, match=hc.MODE_ENV):
-        hc.default_mode()
+    # no environment variable: the mode is an argument (the experiment's torcs_step_mode)
+    monkeypatch.setenv("WOA_TORCS_HOST_CALL", "io_callback" if hc.DIRECT_AVAILABLE else "direct")
+    assert hc.default_mode() == ("direct" if hc.DIRECT_AVAILABLE else "io_callback")

@@ -44,7 +44,7 @@ def test_race_config_errors_name_the_field():
 
 
 def test_port_leases_never_collide(tmp_path, monkeypatch):
-    monkeypatch.setenv(launcher.LOCK_DIR_ENV, str(tmp_path))
+    monkeypatch.setenv(paths.LOCK_DIR_ENV, str(tmp_path))
     leases = [launcher.lease_port() for _ in range(20)]
     try:
         assert len({lz.port for lz in leases}) == 20
@@ -111,13 +111,34 @@ def test_missing_native_library_warns_and_native_mode_names_the_fix(monkeypatch)
     monkeypatch.setattr(native, "_lib", None)
     monkeypatch.setattr(native, "_load_error", None)
     monkeypatch.setattr(paths, "native_lib", lambda: None)
-    monkeypatch.delenv(host_call.MODE_ENV, raising=False)
     with pytest.warns(RuntimeWarning, match="native TORCS step is not used .*install"):
         env = TorcsBatchEnv(1, pool=TorcsPool(1, prelaunch=False))
     assert env.host_call_mode in host_call.MODES
     env.close()
     with pytest.raises(RuntimeError, match="torcs_bridge.install"):
         TorcsBatchEnv(1, pool=TorcsPool(1, prelaunch=False), host_call_mode="native")
+
+
+def test_make_batch_env_takes_its_step_mode_as_an_argument_and_keys_its_cache_by_it(
+        monkeypatch):
+    import torcs_bridge
+    from torcs_bridge import batch_env
+
+    monkeypatch.setenv("WOA_TORCS_HOST_CALL", "direct")  # read by no torcs_bridge module
+    made = []
+    try:
+        for mode in ("io_callback", "direct", "io_callback"):
+            env, _ = torcs_bridge.make_batch_env(n=1, purpose="step-mode-test", prelaunch=False,
+                                                 step_mode=mode)
+            made.append(env)
+            assert env.host_call_mode == mode
+        assert made[0] is made[2] and made[0] is not made[1]
+        env, _ = torcs_bridge.make_batch_env(n=1, purpose="step-mode-test", prelaunch=False)
+        made.append(env)
+        assert env.host_call_mode == batch_env.default_step_mode()
+    finally:
+        for env in made:
+            env.close()
 
 
 def test_scr_server_refuses_lockstep_races():
@@ -128,7 +149,7 @@ def test_scr_server_refuses_lockstep_races():
 
 
 def test_lease_fixed_port_names_a_port_leased_by_another_run(tmp_path, monkeypatch):
-    monkeypatch.setenv(launcher.LOCK_DIR_ENV, str(tmp_path))
+    monkeypatch.setenv(paths.LOCK_DIR_ENV, str(tmp_path))
     lease = launcher.lease_port()
     try:
         with pytest.raises(launcher.TorcsError, match=f"port {lease.port} is leased by another"):

@@ -10,8 +10,9 @@ Each reset is one ordered host call for all N cars (``torcs_bridge.host_call``: 
 ordered IO effect; never pure_callback). A step is, by default, one call of the native step
 (``torcs_bridge.native``: the UDP exchange, decoding and episode rules in C++, no Python)
 followed, only when some car needs it (an episode ended, a fault, a late reply), by one
-ordered host call of ``TorcsPool.finish_native``; without the native library, or with
-``WOA_TORCS_HOST_CALL=direct|io_callback``, every step is one host call of the Python pool.
+ordered host call of ``TorcsPool.finish_native``; without the native library, or with the
+step mode ``direct`` or ``io_callback`` (``make_batch_env(step_mode=...)``, the experiment's
+``torcs_step_mode``), every step is one host call of the Python pool.
 ``params`` is static (no array leaves): track name and episode rules are fixed at trace time,
 so one env object can train on Aalborg and validate on Alpine-1 (each params value compiles
 its own program). ``keys`` are accepted and unused: TORCS always starts on the grid and is
@@ -21,7 +22,6 @@ deterministic; exploration comes from the agent's noise.
 from __future__ import annotations
 
 import functools
-import os
 import warnings
 from typing import Any
 
@@ -34,7 +34,7 @@ from sim_track import obs as sobs
 from sim_track import rules as srules
 from sim_track.rules import BARRIER_TRACK_POS, EpisodeRules
 from torcs_bridge import native, paths
-from torcs_bridge.host_call import DIRECT_AVAILABLE, MODE_ENV, MODES, default_mode, host_call
+from torcs_bridge.host_call import DIRECT_AVAILABLE, MODES, default_mode, host_call
 from torcs_bridge.launcher import RaceConfig
 from torcs_bridge.pool import PACKED_WIDTH, TorcsPool, raw_obs, unpack
 
@@ -74,7 +74,7 @@ class TorcsBatchEnv:
         pool: the host pool (default: a new TorcsPool(n)).
         host_call_mode: "native" (the C++ step, Python only where needed), "direct" or
             "io_callback" (a Python host call per step, torcs_bridge.host_call); default
-            ``default_step_mode()``.
+            ``default_step_mode()``, with a warning when that is not "native".
     """
 
     obs_dim = sobs.OBS_DIM
@@ -84,8 +84,7 @@ class TorcsBatchEnv:
                  host_call_mode: str | None = None) -> None:
         self.n = int(n)
         self.host_call_mode = host_call_mode or default_step_mode()
-        if host_call_mode is None and self.host_call_mode != "native" \
-                and os.environ.get(MODE_ENV) is None:
+        if host_call_mode is None and self.host_call_mode != "native":
             warnings.warn(f"torcs_bridge: the native TORCS step is not used "
                           f"({native.load_error()}); every step of this env goes through the "
                           f"slower Python host call ({self.host_call_mode!r})",
@@ -208,13 +207,8 @@ STEP_MODES = ("native", *MODES)
 
 
 def default_step_mode() -> str:
-    """$WOA_TORCS_HOST_CALL if set, else "native" when built, else host_call's default."""
-    mode = os.environ.get(MODE_ENV)
-    if mode is None:
-        return "native" if native.available() else default_mode()
-    if mode not in STEP_MODES:
-        raise ValueError(f"{MODE_ENV}={mode!r}; allowed {STEP_MODES}")
-    return mode
+    """"native" when built, else host_call's default ("direct" or "io_callback")."""
+    return "native" if native.available() else default_mode()
 
 
 _ENVS: dict[tuple, TorcsBatchEnv] = {}
@@ -228,13 +222,13 @@ def make_batch_env(
     mode: str = "lockstep",
     prelaunch: bool = True,
     gear_down_margin_kmh: float = 0.0,
+    step_mode: str | None = None,
     **rules: Any,
 ) -> tuple[TorcsBatchEnv, TorcsParams]:
     """The batched TORCS env and its params: (benv, params).
 
     One env (one pool of TORCS processes) is kept per (n, purpose, mode, prelaunch, gearbox
-    hysteresis), so
-    repeated calls, e.g. once per WOA iteration, reuse the processes; give training and
+    hysteresis, step mode), so repeated calls, e.g. once per WOA iteration, reuse the processes; give training and
     validation different ``purpose`` values so that they never share a pool.
 
     Args:
@@ -245,18 +239,21 @@ def make_batch_env(
         mode: robot timing, "lockstep" (reproducible) or "scr" (SCR-compatible).
         prelaunch: keep a spare TORCS process per car started ahead.
         gear_down_margin_kmh: the gearbox's hysteresis (``sim_track.gearbox``; 0: none).
+        step_mode: "native" | "direct" | "io_callback" (``TorcsBatchEnv``'s host_call_mode;
+            None: ``default_step_mode()``).
         **rules: ``rules`` (a rule-set name of ``sim_track.rules.RULE_SETS``, default
             "paper", or an EpisodeRules) and field overrides (min_progress_kmh,
             no_progress_steps, offroad_ends); see ``TorcsBatchEnv.default_params``.
     """
     check_installed()
-    key = (int(n), purpose, mode, bool(prelaunch), float(gear_down_margin_kmh))
+    key = (int(n), purpose, mode, bool(prelaunch), float(gear_down_margin_kmh), step_mode)
     env = _ENVS.get(key)
     if env is None or env.pool._closed:
         # lockstep deadline 300 s: a paused training (validation in between) keeps its cars
         race = RaceConfig(track=track, mode=mode, step_ms=300_000 if mode == "lockstep" else None)
         env = TorcsBatchEnv(n, TorcsPool(n, race=race, prelaunch=prelaunch,
-                                         gear_down_margin_kmh=gear_down_margin_kmh))
+                                         gear_down_margin_kmh=gear_down_margin_kmh),
+                            host_call_mode=step_mode)
         _ENVS[key] = env
     return env, env.default_params(track=track, max_steps=max_steps, **rules)
 

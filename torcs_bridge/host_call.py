@@ -16,13 +16,12 @@ through the program so calls are never dropped, repeated or reordered):
   through emit_python_callback); other platforms use ``emit_python_callback`` itself. It
   uses JAX internals (``jax._src``); if they are missing or changed, importing this module
   falls back to ``"io_callback"`` (``DIRECT_AVAILABLE`` says which). Select with
-  ``WOA_TORCS_HOST_CALL=io_callback|direct``.
+  ``host_call(..., mode=...)`` (the experiment: its ``torcs_step_mode`` option).
 """
 
 from __future__ import annotations
 
 import functools
-import os
 from collections.abc import Callable
 from typing import Any
 
@@ -30,7 +29,6 @@ import jax
 import numpy as np
 from jax.experimental import io_callback
 
-MODE_ENV = "WOA_TORCS_HOST_CALL"
 MODES = ("direct", "io_callback")
 
 
@@ -108,11 +106,8 @@ DIRECT_AVAILABLE = _DIRECT is not None
 
 
 def default_mode() -> str:
-    """$WOA_TORCS_HOST_CALL if set, else "direct" when available, else "io_callback"."""
-    mode = os.environ.get(MODE_ENV, "direct" if DIRECT_AVAILABLE else "io_callback")
-    if mode not in MODES:
-        raise ValueError(f"{MODE_ENV}={mode!r}; allowed {MODES}")
-    return mode
+    """"direct" when available, else "io_callback"."""
+    return "direct" if DIRECT_AVAILABLE else "io_callback"
 
 
 def host_call(fn: Callable, shape: jax.ShapeDtypeStruct, *args: Any,

@@ -29,7 +29,6 @@ from pathlib import Path
 
 from torcs_bridge import paths
 
-LOCK_DIR_ENV = "WOA_TORCS_LOCK_DIR"
 SCRATCH_PREFIX = "woa-torcs-"
 OWNER_FILE = "owner"  # "<pid> <start time>" of the launching process
 TORCS_FILE = "torcs.pid"  # the same for the torcs-bin process
@@ -166,8 +165,8 @@ RACEENGINE_XML = """<?xml version="1.0" encoding="UTF-8"?>
 
 
 def lock_dir() -> Path:
-    """The shared dir of port lock files ($WOA_TORCS_LOCK_DIR or /tmp/woa-jax-torcs-locks)."""
-    d = Path(os.environ.get(LOCK_DIR_ENV, "/tmp/woa-jax-torcs-locks"))
+    """The shared dir of port lock files (``paths.lock_dir_path``), created if missing."""
+    d = paths.lock_dir_path()
     d.mkdir(parents=True, exist_ok=True)
     return d
 
@@ -365,8 +364,7 @@ class TorcsProcess:
         ]
 
     def _env(self, watchdog_fd: int) -> dict[str, str]:
-        env = {k: v for k, v in os.environ.items() if not k.startswith("WOA_SCR_")}
-        env.pop("DISPLAY", None)
+        env = paths.child_env()
         env["LD_LIBRARY_PATH"] = f"{self.libdir / 'lib'}"
         env["WOA_SCR_ADDR"] = self.cfg.addr
         env["WOA_SCR_PORT"] = str(self.port)

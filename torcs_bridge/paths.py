@@ -13,6 +13,7 @@ DATADIR = Path("/usr/share/games/torcs")
 ROBOT_NAME = "woa_scr"
 ROBOT_SRC = Path(__file__).resolve().parent / "robot"
 CACHE_ENV = "WOA_TORCS_CACHE"
+LOCK_DIR_ENV = "WOA_TORCS_LOCK_DIR"
 NATIVE_SRC = Path(__file__).resolve().parent / "native"
 NATIVE_LIB = "libwoa_step.so"
 
@@ -21,6 +22,19 @@ def cache_dir() -> Path:
     """The install cache: $WOA_TORCS_CACHE, else ~/.cache/woa-jax/torcs."""
     env = os.environ.get(CACHE_ENV)
     return Path(env).expanduser() if env else Path.home() / ".cache" / "woa-jax" / "torcs"
+
+
+def lock_dir_path() -> Path:
+    """The shared dir of UDP port lock files: $WOA_TORCS_LOCK_DIR, else
+    /tmp/woa-jax-torcs-locks (one per machine, so every run's TORCS ports stay apart)."""
+    return Path(os.environ.get(LOCK_DIR_ENV, "/tmp/woa-jax-torcs-locks"))
+
+
+def child_env() -> dict[str, str]:
+    """The environment a TORCS child process starts from: this process's, without DISPLAY
+    (headless) and without any WOA_SCR_ variable (the launcher sets its own)."""
+    return {k: v for k, v in os.environ.items()
+            if not k.startswith("WOA_SCR_") and k != "DISPLAY"}
 
 
 def private_libdir() -> Path:
