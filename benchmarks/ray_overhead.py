@@ -77,23 +77,19 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     repeats = args.repeats or (2 if args.quick else 5)
 
-    from woa_jax.experiment.runtime import deterministic_cpu
-
-    deterministic_cpu()  # as `python -m woa_jax.run` (and its workers) computes
     import jax
     import numpy as np
     import ray
 
     from woa_jax import experiment
+    from woa_jax.experiment import runtime, training
     from woa_jax.experiment.executors import RayExecutor
-    from woa_jax.experiment.executors.ray_executor import worker_env
-    from woa_jax.experiment.runtime import enable_compile_cache
 
-    cache = enable_compile_cache(None)
-    if cache:
-        os.environ.setdefault("WOA_JAX_COMPILE_CACHE", cache)
     load0 = os.getloadavg()
-    cfg = bench_config(args.quick)
+    # the runtime as `python -m woa_jax.run` (and its workers) resolves it: the deterministic
+    # CPU flag (set before JAX starts), the compile cache, the lane group
+    cfg = runtime.resolve(bench_config(args.quick).replace(
+        compile_cache=runtime.default_compile_cache()))
     values = whales(cfg)
     root = jax.random.key(0)
     keys = [jax.random.fold_in(root, i) for i in range(repeats + 1)]
@@ -111,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     runs = {"local": time_iterations(exp_l, values, keys[1:])}
 
     t0 = time.monotonic()
-    ray.init(num_cpus=2, include_dashboard=False, runtime_env={"env_vars": worker_env()})
+    ray.init(num_cpus=2, include_dashboard=False, runtime_env={"env_vars": runtime.worker_env(cfg)})
     warm["ray_init"] = time.monotonic() - t0
     for mode, size in (("ray_2x4", 0), ("ray_1x8", 8)):  # 0: default, one chunk per worker
         exp_r = fresh_exp(mode, RayExecutor(chunk_size=size))
@@ -137,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         "workload": {"whales": cfg.n_whales, "steps_per_whale": cfg.total_steps,
                      "networks": [list(cfg.actor_hidden), list(cfg.critic_hidden)],
                      "backend": cfg.backend, "ray_workers": 2,
-                     "lane_group": experiment.lane_group(cfg)},
+                     "lane_group": training.lane_group(cfg)},
         "iteration_s": wall,
         "ray_overhead_fraction": over, "ray_overhead_s": over_s,
         "ray_1x8_minus_local_fraction": vs_local,

@@ -142,10 +142,19 @@ def test_random_start_only_on_jaxsim_and_old_configs_resume():
 def test_lane_group_resolution():
     import jax
 
+    from woa_jax.experiment import runtime
     from woa_jax.experiment import training as E
 
-    cpu = C.resolve("smoke")
-    assert E.lane_group(cpu) == (1 if jax.default_backend() == "cpu" else None)  # auto
+    raw = C.resolve("smoke")
+    assert raw.lane_group == 0  # auto, until the root resolves it
+    with pytest.raises(ValueError, match="runtime.resolve"):
+        E.lane_group(raw)  # nothing below the root asks JAX for its platform
+    cpu = runtime.resolve(raw)
+    assert cpu.platform == jax.default_backend()
+    assert cpu.lane_group == (1 if jax.default_backend() == "cpu" else -1)  # stored resolved
+    assert E.lane_group(cpu) == (1 if jax.default_backend() == "cpu" else None)
+    assert runtime.resolve(cpu) == cpu  # idempotent
+    assert runtime.resolve(C.resolve("smoke", {"backend": "torcs"})).lane_group == -1
     assert E.lane_group(cpu.replace(lane_group=3)) == 3
     assert E.ddpg_config(cpu.replace(lane_group=3), 64).lane_group == 3
     assert E.lane_group(cpu.replace(lane_group=-1)) is None  # one vmapped batch
@@ -177,16 +186,17 @@ def test_batch_buckets_resolution():
 
 
 def test_learning_remedy_options_reach_the_ddpg_config():
+    from woa_jax.experiment import runtime
     from woa_jax.experiment import training as E
 
-    base = E.ddpg_config(C.resolve("smoke"), 64)
+    base = E.ddpg_config(runtime.resolve(C.resolve("smoke")), 64)
     assert base.ou_theta == (0.6, 1.0, 1.0)  # the reference code's, annealed
     assert (base.actor_preact_penalty, base.brake_burst_rate, base.reward_scale) == (0, 0, 1)
     cfg = C.resolve("smoke", {"steer_theta": 0.0, "actor_preact_penalty": 1.0,
                               "brake_burst_rate": 0.01, "reward_scale": 0.1,
                               "target_noise": 0.2, "twin_critics": True, "policy_delay": 2,
                               "n_step": 5, "pedal_head": True})
-    d = E.ddpg_config(cfg, 64)
+    d = E.ddpg_config(runtime.resolve(cfg), 64)
     assert (base.target_noise, d.target_noise) == (0.0, 0.2)
     assert (base.twin_critics, base.policy_delay, base.n_step) == (False, 1, 1)
     assert (d.twin_critics, d.policy_delay, d.n_step) == (True, 2, 5)

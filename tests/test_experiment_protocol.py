@@ -17,7 +17,7 @@ from ddpg_jax.env_api import vmap_env
 from ddpg_jax.probe_envs import CountdownEnv
 from woa_jax import experiment
 from woa_jax.experiment import config as C
-from woa_jax.experiment import runstore
+from woa_jax.experiment import runstore, runtime
 from woa_jax.experiment.hparams import search_space
 from woa_jax.experiment.progress import RunProgress
 
@@ -233,7 +233,7 @@ def test_run_dir_checks(full_run, tmp_path):
     with pytest.raises(C.ConfigError, match="'run_dir'.*not empty.*--resume"):
         runstore.prepare_run_dir(d, _cfg(), resume=False)
     with pytest.raises(C.ConfigError, match=r"differs.*in seed \(seed: stored 0, now 5\)"):
-        runstore.prepare_run_dir(d, _cfg(seed=5), resume=True)
+        runstore.prepare_run_dir(d, runtime.resolve(_cfg(seed=5)), resume=True)
     with pytest.raises(C.ConfigError, match="'resume'.*holds no config.toml"):
         runstore.prepare_run_dir(tmp_path / "empty", _cfg(), resume=True)
     if os.geteuid() != 0:
@@ -245,6 +245,26 @@ def test_run_dir_checks(full_run, tmp_path):
                 runstore.prepare_run_dir(ro / "run", _cfg(), resume=False)
         finally:
             ro.chmod(0o700)
+
+
+def test_resume_is_refused_when_a_resolved_runtime_choice_differs(full_run):
+    d = full_run[0]
+    stored = C.load_toml(d / "config.toml")
+    here = runtime.resolve(_cfg())
+    assert stored["platform"] == here.platform and stored["lane_group"] == here.lane_group != 0
+    assert stored["deterministic"] == here.deterministic
+    runstore.prepare_run_dir(d, here, resume=True)  # the same runtime resumes
+    for key, other in (("lane_group", -1), ("platform", "gpu"),
+                       ("deterministic", not here.deterministic)):
+        with pytest.raises(C.ConfigError, match=rf"'resume'.* in {key} \({key}: stored"):
+            runstore.prepare_run_dir(d, here.replace(**{key: other}), resume=True)
+    # how a TORCS step is called, and the compile cache, change no result
+    runstore.prepare_run_dir(d, here.replace(compile_cache="/elsewhere"), resume=True)
+    # a config stored before issue 15 (no platform, no deterministic, lane_group 0 = auto)
+    # resumes on the platform that resumes it, as it did
+    old = {k: v for k, v in stored.items() if k not in ("platform", "deterministic")}
+    assert C.diff({**old, "lane_group": 0}, here.to_dict()) == []
+    assert runtime.resolve(here) == here
 
 
 def test_engine_passes_random_start_per_purpose():
@@ -313,4 +333,11 @@ def test_the_torcs_factory_drops_the_jax_cars_own_options(monkeypatch):
     assert backends.torcs_env("aalborg", 100, 2, "validate", dynamic=True, tyre_slip=True,
                               gear_down_margin_kmh=3.0, rules="paper") == ("benv", "params")
     assert got == {"track": "aalborg", "max_steps": 100, "n": 2, "purpose": "validate",
-                   "gear_down_margin_kmh": 3.0, "rules": "paper"}
+                   "gear_down_margin_kmh": 3.0, "rules": "paper", "step_mode": None}
+    # the run's resolved step mode reaches the bridge as an argument (no environment read)
+    cfg = runtime.resolve(_cfg(backend="torcs", validate_backend="torcs",
+                               torcs_step_mode="io_callback"))
+    assert cfg.torcs_step_mode == "io_callback"
+    backends.factory_for(cfg, "torcs")("aalborg", 100, 2, "train")
+    assert got["step_mode"] == "io_callback" and got["purpose"] == "train"
+    assert backends.factory_for(cfg, "jaxsim") is backends.jaxsim_env

@@ -35,13 +35,14 @@ def cluster():
     runtime.enable_compile_cache(CACHE)
     if ray.is_initialized():
         ray.shutdown()
-    ray.init(num_cpus=2, include_dashboard=False, runtime_env={"env_vars": X.worker_env()})
+    ray.init(num_cpus=2, include_dashboard=False,
+             runtime_env={"env_vars": runtime.worker_env(runtime.resolve(_cfg()))})
     yield
     ray.shutdown()
 
 
 def _cfg():
-    return C.resolve("smoke", {"progress": False})
+    return C.resolve("smoke", {"progress": False, "compile_cache": CACHE})
 
 
 def _search(run_dir, executor=None, resume=False):
@@ -93,7 +94,7 @@ def ray_split(cluster, tmp_path_factory):
 
 
 def test_ray_default_chunks_are_bitwise_local(local, ray_split):
-    assert training.lane_group(_cfg()) == 1  # the CPU default
+    assert training.lane_group(runtime.resolve(_cfg())) == 1  # the CPU default
     summary, recs, d = ray_split
     names = sorted(_pids(d / "pids"))  # 2 whales on 2 workers: two tasks of one whale
     assert len(names) == 2 and names[0].endswith("-w0-0.0.pid"), names

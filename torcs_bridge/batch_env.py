@@ -228,8 +228,9 @@ def make_batch_env(
     """The batched TORCS env and its params: (benv, params).
 
     One env (one pool of TORCS processes) is kept per (n, purpose, mode, prelaunch, gearbox
-    hysteresis, step mode), so repeated calls, e.g. once per WOA iteration, reuse the processes; give training and
-    validation different ``purpose`` values so that they never share a pool.
+    hysteresis, step mode), so repeated calls, e.g. once per WOA iteration, reuse the
+    processes; give training and validation different ``purpose`` values so that they never
+    share a pool.
 
     Args:
         track: installed track name ("aalborg", "alpine-1", ...).

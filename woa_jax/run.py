@@ -1,16 +1,14 @@
 """`python -m woa_jax.run` (or the `woa-jax` command): the experiment's command line
-(`woa_jax.experiment.cli`)."""
+(`woa_jax.experiment.cli`; it resolves the runtime, the deterministic CPU flag included,
+before JAX starts its backend)."""
 
 import sys
 
-from woa_jax.experiment.runtime import deterministic_cpu
+from woa_jax.experiment.cli import main
 
 
 def console_main() -> int:
-    """Run the experiment's command line with the deterministic CPU flag set first."""
-    deterministic_cpu()  # before JAX starts its backend (importing it does not)
-    from woa_jax.experiment.cli import main
-
+    """Run the experiment's command line."""
     return main()
 
 

@@ -3,6 +3,7 @@ batched envs, and the env options a run's config implies."""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -29,13 +30,14 @@ def jaxsim_env(track: str, max_steps: int, n: int, purpose: str,
                                              random_start=random_start, **rules)
 
 
-def torcs_env(track: str, max_steps: int, n: int, purpose: str, **rules: Any
-              ) -> tuple[Any, Any]:
+def torcs_env(track: str, max_steps: int, n: int, purpose: str,
+              step_mode: str | None = None, **rules: Any) -> tuple[Any, Any]:
     """Real TORCS (torcs_bridge): n instances stepped as one batch: (benv, env_params); the
-    JAX car's own options (``sim_track.env.JAX_CAR_OPTIONS``) do not apply to it."""
+    JAX car's own options (``sim_track.env.JAX_CAR_OPTIONS``) do not apply to it.
+    step_mode: how a step is called (native | direct | io_callback; None: the bridge's)."""
     rules = {k: v for k, v in rules.items() if k not in JAX_CAR_OPTIONS}
     return torcs_bridge.make_batch_env(track=track, max_steps=max_steps, n=n, purpose=purpose,
-                                       **rules)
+                                       step_mode=step_mode, **rules)
 
 
 def track_lengths(cfg: ExperimentConfig) -> dict[str, float]:
@@ -66,6 +68,13 @@ def env_rules(cfg: ExperimentConfig) -> dict[str, Any]:
 
 
 ENV_FACTORIES: dict[str, EnvFactory] = {"jaxsim": jaxsim_env, "torcs": torcs_env}
+
+
+def factory_for(cfg: ExperimentConfig, backend: str) -> EnvFactory:
+    """The factory of `backend` with cfg's runtime choices bound (TORCS: its step mode)."""
+    if backend == "torcs" and cfg.torcs_step_mode:
+        return functools.partial(torcs_env, step_mode=cfg.torcs_step_mode)
+    return ENV_FACTORIES[backend]
 
 
 def check_backend(name: str) -> None:

@@ -20,6 +20,7 @@ from typing import Any
 
 from sim_track.tracks import load_track
 from woa_jax.experiment import config as cfgmod
+from woa_jax.experiment import runtime
 from woa_jax.experiment.backends import check_backend
 from woa_jax.experiment.calibration import calibrate, estimate
 from woa_jax.experiment.config import HELP, ConfigError, ExperimentConfig
@@ -28,7 +29,6 @@ from woa_jax.experiment.hparams import SPACES
 from woa_jax.experiment.presets import PRESET_NAMES, PRESETS
 from woa_jax.experiment.reporting import report
 from woa_jax.experiment.runstore import SEARCH_FILE
-from woa_jax.experiment.runtime import deterministic_cpu, enable_compile_cache
 from woa_jax.experiment.stages import Experiment
 from woa_jax.experiment.training import Engine, Interrupted, ddpg_config
 from woa_jax.optimizers import OPTIMIZERS
@@ -119,6 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
             kw["choices"] = OPTIMIZERS
         elif f == "jax_car":
             kw["choices"] = cfgmod.JAX_CARS
+        elif f == "torcs_step_mode":
+            kw["choices"] = cfgmod.TORCS_STEP_MODES
+        elif f == "compile_cache":
+            kw["metavar"] = "DIR"
+        elif f == "platform":
+            kw["metavar"] = "NAME"
         elif isinstance(default, bool):
             kw.update(action="store_const", const=True)
         elif isinstance(default, int):
@@ -130,10 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
         elif f.endswith("track"):
             kw["metavar"] = "TRACK"
         p.add_argument(_flag(f), **kw)
-    p.add_argument("--compile-cache", metavar="DIR", default=None,
-                   help="JAX persistent compilation cache (default $WOA_JAX_COMPILE_CACHE or "
-                        "~/.cache/woa_jax/xla; 'off' to disable): later runs and resumes skip "
-                        "most of the compile time; results are unchanged")
+    p.add_argument("--no-deterministic", dest="deterministic", action="store_const",
+                   const=False, default=None, help="multi-threaded Eigen on the CPU (XLA's "
+                   "default) instead of " + HELP["deterministic"])
     p.add_argument("--no-progress", dest="progress", action="store_const", const=False,
                    default=None, help="no live progress display (log lines only)")
     add_executor_args(p)
@@ -171,14 +176,15 @@ def _ddpg_overrides(items: list[str]) -> dict[str, Any]:
 
 
 def config_from_args(args: argparse.Namespace) -> tuple[ExperimentConfig, bool]:
-    """Resolve preset, TOML file and flags (and the stored config on --resume)."""
+    """Resolve preset, TOML file and flags (and the stored config on --resume), and the
+    runtime choices (`runtime.resolve`) before the resume check, which compares them too."""
     flags = {f: getattr(args, f, None) for f in cfgmod.FIELD_NAMES if f != "ddpg"}
     toml = cfgmod.load_toml(args.config) if args.config else {}
     extra = _ddpg_overrides(args.ddpg)
     if extra:
         flags["ddpg"] = {**toml.get("ddpg", {}), **extra}
     if not args.resume:
-        return cfgmod.resolve(None, toml, flags), False
+        return _runtime(cfgmod.resolve(None, toml, flags)), False
     run_dir = Path(args.resume)
     stored_path = run_dir / "config.toml"
     if not stored_path.is_file():
@@ -189,8 +195,10 @@ def config_from_args(args: argparse.Namespace) -> tuple[ExperimentConfig, bool]:
         raise ConfigError("option 'run_dir': differs from --resume; give only --resume RUN_DIR")
     flags["run_dir"] = str(run_dir)
     explicit_preset = flags.get("preset") or toml.get("preset")
-    base = {} if explicit_preset else stored
-    cfg = cfgmod.resolve(stored.get("preset"), base, toml, flags)
+    # the platform and this machine's choices are resolved again, so the check below sees them
+    base = {} if explicit_preset else {k: v for k, v in stored.items() if k not in (
+        "platform", "torcs_step_mode", "compile_cache")}
+    cfg = _runtime(cfgmod.resolve(stored.get("preset"), base, toml, flags))
     differ = cfgmod.diff(stored, cfg.to_dict())
     if differ:
         detail = "; ".join(f"{k}: stored {stored.get(k)!r}, requested {cfg.to_dict()[k]!r}"
@@ -198,6 +206,12 @@ def config_from_args(args: argparse.Namespace) -> tuple[ExperimentConfig, bool]:
         raise ConfigError(f"option 'resume': the requested config differs from the stored one "
                           f"in {', '.join(differ)} ({detail}); refusing to resume")
     return cfg, True
+
+
+def _runtime(cfg: ExperimentConfig) -> ExperimentConfig:
+    if not cfg.compile_cache:
+        cfg = cfg.replace(compile_cache=runtime.default_compile_cache())
+    return runtime.resolve(cfg)
 
 
 def preflight(cfg: ExperimentConfig) -> None:
@@ -241,7 +255,6 @@ def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the exit status (2: bad input, 130: interrupted)."""
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
-    enable_compile_cache(args.compile_cache)
     try:
         cfg, resume = config_from_args(args)
         preflight(cfg)
@@ -249,7 +262,8 @@ def main(argv: list[str] | None = None) -> int:
         executor = make_executor(args.executor, address=args.ray_address,
                                  chunk_size=args.ray_chunk_size,
                                  max_retries=args.ray_max_retries,
-                                 cpus_per_task=args.ray_cpus_per_task, engine=engine)
+                                 cpus_per_task=args.ray_cpus_per_task, engine=engine,
+                                 worker_env=runtime.worker_env(cfg))
         command = "python -m woa_jax.run " + shlex.join(argv)
         exp = Experiment(cfg, engine=engine, command=command.strip(), executor=executor)
         if args.dry_run:
@@ -302,5 +316,4 @@ def install_sigint(exp: Experiment) -> None:
 
 
 if __name__ == "__main__":
-    deterministic_cpu()
     sys.exit(main())

@@ -36,8 +36,14 @@ WARMUP_ACTIONS = ("policy", "uniform")
 EPISODE_RULES = ("paper", "reference")  # sim_track.rules.RULE_SETS
 JAX_CARS = ("kinematic", "tyre_slip", "dynamic")  # sim_track.car's models of the JAX car
 SHIPPED_TRACKS = ("aalborg", "alpine-1")
-# Options that do not change results; they may differ on --resume.
-NON_RESULT_KEYS = ("run_dir", "checkpoint_every_s", "progress")
+TORCS_STEP_MODES = ("native", "direct", "io_callback")  # torcs_bridge.batch_env.STEP_MODES
+# Options that do not change results; they may differ on --resume. The TORCS step modes
+# are bitwise the same step (tests/test_torcs_native.py); the compile cache holds programs.
+NON_RESULT_KEYS = ("run_dir", "checkpoint_every_s", "progress", "torcs_step_mode",
+                   "compile_cache")
+# The runtime choices that `woa_jax.experiment.runtime.resolve` fills in at the root (from
+# this process: JAX's platform, XLA_FLAGS, the TORCS build), so config.toml records them.
+RUNTIME_KEYS = ("platform", "deterministic", "lane_group", "torcs_step_mode", "compile_cache")
 
 
 class ConfigError(ValueError):
@@ -90,9 +96,13 @@ class ExperimentConfig:
     buffer_size: int = 100_000
     warmup_steps: int = 1_000
     chunk_steps: int = 1_000
-    lane_group: int = 0  # 0 = auto (1 on a CPU, else one batch); -1 = one batch; jaxsim only
+    lane_group: int = 0  # 0 = auto (resolved: 1 on a CPU, else -1); -1 = one batch; jaxsim only
     batch_bucket_step: int = 32  # minibatch buckets step, 2 step, ... (lane groups of 1); 0 = pad
     checkpoint_every_s: float = 60.0
+    platform: str = ""  # "" = resolved: the platform JAX computes on here (cpu, gpu, tpu)
+    deterministic: bool = True  # single-threaded Eigen on the CPU (the XLA flag), as the CLI
+    torcs_step_mode: str = ""  # "" = resolved: native when built, else a Python host call
+    compile_cache: str = ""  # JAX's persistent compilation cache dir; "" or "off": not set
     run_dir: str = ""  # "" = runs/<preset>-<timestamp>
     progress: bool = True
     ddpg: dict[str, Any] = field(default_factory=dict)  # extra DDPGConfig fields
@@ -216,6 +226,20 @@ HELP = {
     "needs lane groups of one whale (the CPU default); 0 = pad every whale to the largest "
     "batch (the code before issue 18; also what lane groups > 1 and TORCS use)",
     "checkpoint_every_s": "seconds between mid-training checkpoints (0: after every chunk)",
+    "platform": "the platform JAX computes on (cpu, gpu, tpu); default: the one JAX runs on "
+    "here, recorded in config.toml, and a resume on another platform is refused (its "
+    "numerics differ); choose it with JAX_PLATFORMS before the run starts",
+    "deterministic": "single-threaded Eigen matmuls on the CPU (XLA_FLAGS "
+    "--xla_cpu_multi_thread_eigen=false, the default): multi-threaded ones may round "
+    "differently from one process to the next, which breaks bitwise resume; applied before "
+    "JAX starts (a notebook whose JAX already runs without it is warned and records false)",
+    "torcs_step_mode": "how a TORCS step is called (backend torcs): native (the C++ step, "
+    "the default when built) | direct | io_callback (a Python host call per step, "
+    "torcs_bridge.host_call); all three are bitwise the same step; default "
+    "$WOA_TORCS_HOST_CALL, else native when built",
+    "compile_cache": "JAX's persistent compilation cache dir (the command line's default: "
+    "$WOA_JAX_COMPILE_CACHE or ~/.cache/woa_jax/xla; 'off' to disable): later runs and "
+    "resumes skip most of the compile time; results are unchanged",
     "run_dir": "run directory (default runs/<preset>-<timestamp>)",
     "progress": "show the live progress display",
 }
@@ -467,6 +491,11 @@ def validate(cfg: ExperimentConfig) -> None:
     _positive(cfg, ("warmup_steps", "seed", "total_steps", "explore_steps"), 0)
     _positive(cfg, ("lane_group",), -1)
     _positive(cfg, ("batch_bucket_step",), 0)
+    if cfg.torcs_step_mode:
+        _choice("torcs_step_mode", cfg.torcs_step_mode, TORCS_STEP_MODES)
+        if "torcs" not in (cfg.backend, cfg.resolved_validate_backend):
+            raise ConfigError("option 'torcs_step_mode': only with backend or validate_backend "
+                              "torcs; allowed: '' (unset) with jaxsim")
     if cfg.lane_group > 0 and cfg.backend != "jaxsim":
         raise ConfigError("option 'lane_group': only with backend jaxsim (TORCS steps all its "
                           f"instances as one batch); allowed: 0 or -1 with backend "
@@ -505,9 +534,24 @@ def with_legacy_defaults(stored: dict[str, Any]) -> dict[str, Any]:
     return {**{k: v for k, v in LEGACY_DEFAULTS.items() if k not in stored}, **stored}
 
 
+def auto_lane_group(backend: str, platform: str) -> int:
+    """What lane_group 0 (auto) resolves to: 1 for the JAX car on a CPU, else -1."""
+    return 1 if backend == "jaxsim" and platform == "cpu" else -1
+
+
 def diff(stored: dict[str, Any], requested: dict[str, Any]) -> list[str]:
-    """Keys (results-changing ones only) whose values differ between two config dicts."""
+    """Keys (results-changing ones only) whose values differ between two config dicts.
+
+    A stored config written before the runtime was resolved (issue 15) has no platform (or
+    "") and may hold lane_group 0 (auto): its run computed on the platform that resumes it, with
+    what auto gave there, so those compare equal to the requested resolved values.
+    """
     stored = with_legacy_defaults(stored)
+    if not stored.get("platform"):  # not recorded
+        stored["platform"] = requested.get("platform", "")
+    if stored.get("lane_group") == 0 and requested.get("platform"):
+        stored["lane_group"] = auto_lane_group(stored.get("backend", "jaxsim"),
+                                               requested["platform"])
     keys = sorted((set(stored) | set(requested)) - set(NON_RESULT_KEYS))
     # a key missing from a stored config (written before the option existed) had its default
     dflt = ExperimentConfig().to_dict()

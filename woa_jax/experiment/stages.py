@@ -35,6 +35,7 @@ from ddpg_jax.checkpoint import agent_from_state, agent_to_bytes
 from ddpg_jax.config import HP_NAMES, REFERENCE_HP
 from woa_jax import checkpoint as woa_checkpoint
 from woa_jax.experiment import config as cfgmod
+from woa_jax.experiment import runtime
 from woa_jax.experiment.backends import car_options, track_lengths
 from woa_jax.experiment.config import ExperimentConfig
 from woa_jax.experiment.executors import Executor, Job, LocalExecutor
@@ -72,7 +73,10 @@ class Experiment:
     """The protocol over one run directory; every stage resumes from what is on disk.
 
     Args:
-      cfg: the validated experiment config.
+      cfg: the validated experiment config; its runtime choices are resolved here
+        (`runtime.resolve`: the deterministic CPU flag applied, or a warning where JAX
+        already runs without it, the platform and lane group filled in), so a notebook
+        computes as `python -m woa_jax.run` does; ``self.cfg`` is the resolved config.
       run_dir: where checkpoints and artefacts go (default cfg.run_dir).
       engine: trainers/evaluators (default: ddpg_jax on cfg's backends).
       progress: a RunProgress (default: built from cfg.progress).
@@ -84,7 +88,7 @@ class Experiment:
     def __init__(self, cfg: ExperimentConfig, run_dir: str | os.PathLike | None = None,
                  engine: Engine | None = None, progress: RunProgress | None = None,
                  command: str = "", executor: Executor | None = None):
-        self.cfg = cfg
+        self.cfg = cfg = runtime.resolve(cfg)  # before any JAX computation
         self.run_dir = Path(run_dir or cfg.run_dir or default_run_dir(cfg))
         self.engine = engine or Engine(cfg)
         self.executor = executor or LocalExecutor(self.engine)
@@ -286,7 +290,11 @@ def write_artefacts(run_dir: Path, result: dict[str, Any]) -> None:
 def run_experiment(cfg: ExperimentConfig, run_dir: str | os.PathLike | None = None,
                    resume: bool = False, engine: Engine | None = None,
                    command: str = "") -> dict[str, Any]:
-    """Run (or resume) the whole protocol; returns the result dict (also in result.json)."""
+    """Run (or resume) the whole protocol; returns the result dict (also in result.json).
+
+    The notebook's entry point: it resolves cfg's runtime as the command line does
+    (`Experiment`), so both compute the same.
+    """
     exp = Experiment(cfg, run_dir=run_dir, engine=engine, command=command)
     exp.prepare(resume=resume)
     return exp.run()

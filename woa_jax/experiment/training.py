@@ -18,7 +18,8 @@ from ddpg_jax.config import HP_NAMES
 from ddpg_jax.evaluate import evaluate
 from sim_track.env import flying_starts
 from woa_jax.experiment import config as cfgmod
-from woa_jax.experiment.backends import ENV_FACTORIES, EnvFactory, car_options, env_rules
+from woa_jax.experiment import runtime
+from woa_jax.experiment.backends import EnvFactory, car_options, env_rules, factory_for
 from woa_jax.experiment.config import ExperimentConfig
 from woa_jax.experiment.runstore import (
     RESULTS_FILE,
@@ -37,9 +38,10 @@ def lane_group(cfg: ExperimentConfig) -> int | None:
     """DDPGConfig.lane_group of `cfg`: None (one batch of all whales) or whales per group."""
     if cfg.backend != "jaxsim":
         return None  # TORCS: one host call steps every instance
-    if cfg.lane_group:
-        return cfg.lane_group if cfg.lane_group > 0 else None
-    return 1 if jax.default_backend() == "cpu" else None
+    if cfg.lane_group == 0:
+        raise ValueError("lane_group 0 (auto) is resolved at the root: pass the config "
+                         "through woa_jax.experiment.runtime.resolve first")
+    return cfg.lane_group if cfg.lane_group > 0 else None
 
 
 def restore_state(template: Any, path: Path) -> Any:
@@ -92,7 +94,8 @@ class Engine:
     """Builds (and caches) the trainers and evaluators of one experiment config.
 
     Args:
-      cfg: the experiment config.
+      cfg: the experiment config (resolved here by `runtime.resolve`, a check when it
+        already is: ``self.cfg`` is the resolved one).
       env_factory: (track, max_steps, n, purpose) -> (benv, env_params); default from
         cfg.backend (training) and cfg.resolved_validate_backend (validation).
       val_env_factory: the validation's factory (default as above).
@@ -100,12 +103,12 @@ class Engine:
 
     def __init__(self, cfg: ExperimentConfig, env_factory: EnvFactory | None = None,
                  val_env_factory: EnvFactory | None = None):
-        self.cfg = cfg
-        self.env_factory = env_factory or ENV_FACTORIES[cfg.backend]
+        self.cfg = cfg = runtime.resolve(cfg)
+        self.env_factory = env_factory or factory_for(cfg, cfg.backend)
         same = cfg.resolved_validate_backend == cfg.backend
         self.val_env_factory = val_env_factory or (
             env_factory if env_factory is not None and same
-            else ENV_FACTORIES[cfg.resolved_validate_backend])
+            else factory_for(cfg, cfg.resolved_validate_backend))
         self._trainers: dict[tuple, Any] = {}
         self._envs: list[Any] = []
 

@@ -31,7 +31,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import jax
 import numpy as np
 
 from woa_jax.experiment import config as cfgmod
@@ -47,7 +46,6 @@ from woa_jax.experiment.executors.chunks import (
     whale_keys,
 )
 from woa_jax.experiment.runstore import RESULTS_FILE, load_npz, save_npz
-from woa_jax.experiment.runtime import enable_compile_cache
 from woa_jax.experiment.training import (
     Engine,
     Hooks,
@@ -63,16 +61,18 @@ RAY_INSTALL = 'pip install ".[ray]"'
 # the worker side
 # ------------------------------------------------------------------------------------------
 
-_WORKER_ENGINES: dict[str, Any] = {}  # per worker process: config json -> Engine
+# per worker process: the resolved config (runtime choices included) as JSON -> Engine
+_WORKER_ENGINES: dict[str, Any] = {}
 
 
 def _worker_trainer(cfg_dict: dict[str, Any], n: int, max_batch: int) -> Any:
-    """The (cached) population trainer of n whales for this config, on this worker."""
+    """The (cached) population trainer of n whales for this config, on this worker; the
+    Engine resolves the driver's resolved config here, so a worker that cannot compute as
+    it says (another platform, no deterministic flag) refuses instead of differing."""
     tag = json.dumps(cfg_dict, sort_keys=True)
     if tag not in _WORKER_ENGINES:
         cfg = cfgmod.from_dict(cfg_dict)
         check_backend(cfg.backend)  # TORCS and the robot on this node
-        enable_compile_cache(None)
         _WORKER_ENGINES[tag] = Engine(cfg)
     return _WORKER_ENGINES[tag].trainer(n, max_batch)
 
@@ -158,19 +158,6 @@ def import_ray() -> Any:
     return ray
 
 
-def worker_env() -> dict[str, str]:
-    """Environment variables the Ray workers need to compute what this process computes."""
-    env = {}
-    cache = getattr(jax.config, "jax_compilation_cache_dir", None)  # e.g. --compile-cache
-    if cache:
-        env["WOA_JAX_COMPILE_CACHE"] = str(cache)
-    for k in ("XLA_FLAGS", "WOA_JAX_COMPILE_CACHE", "JAX_ENABLE_X64", "JAX_PLATFORMS",
-              "WOA_TORCS_HOST_CALL"):
-        if k in os.environ:
-            env[k] = os.environ[k]
-    return env
-
-
 class RayExecutor:
     """Each iteration's whales as Ray tasks, one vmapped program per chunk of whales.
 
@@ -184,13 +171,16 @@ class RayExecutor:
       pid_dir: tests only: tasks write their worker's pid there.
       hold_s: tests only: tasks wait this long after writing their pid.
       poll_s: seconds between progress polls.
+      worker_env: environment variables of the workers when this executor starts Ray
+        (`runtime.worker_env(cfg)`: XLA_FLAGS as the config asks); the runtime choices
+        themselves travel in each task's config.
     """
 
     name = "ray"
 
     def __init__(self, address: str | None = None, chunk_size: int = 0, max_retries: int = 3,
                  cpus_per_task: float = 1.0, pid_dir: str | None = None, hold_s: float = 0.0,
-                 poll_s: float = 0.5):
+                 poll_s: float = 0.5, worker_env: dict[str, str] | None = None):
         if chunk_size < 0:
             raise ExecutorError(f"option 'chunk_size': must be >= 0 (0 = one chunk per "
                                 f"worker), got {chunk_size}")
@@ -206,6 +196,7 @@ class RayExecutor:
         self.pid_dir = pid_dir
         self.hold_s = float(hold_s)
         self.poll_s = poll_s
+        self.worker_env = dict(worker_env or {})
         self._started = False
         self._warned = False
         self._task = None
@@ -217,7 +208,7 @@ class RayExecutor:
         ray = self.ray
         if not ray.is_initialized():
             ray.init(address=self.address, include_dashboard=False, log_to_driver=True,
-                     runtime_env={"env_vars": worker_env()})
+                     runtime_env={"env_vars": self.worker_env})
             self._started = True
         if self._task is None:
             self._task = ray.remote(train_chunk)
