@@ -42,6 +42,8 @@ def test_unknown_preset_is_refused_with_choices(capsys):
     (["--actor-hidden", "a,b"], ["option 'actor_hidden'", "comma-separated integers"]),
     (["--ddpg", "no_such_field=1"], ["option 'ddpg'"]),
     (["--ddpg", "ou_dt"], ["option 'ddpg'", "KEY=VALUE"]),
+    (["--torcs-step-mode", "native"], ["option 'torcs_step_mode'", "only with backend"]),
+    (["--platform", "tpu"], ["option 'platform'", "JAX runs on"]),
 ])
 def test_bad_input_fails_before_training(argv, words, tmp_path, capsys):
     run_dir = tmp_path / "run"
@@ -205,3 +207,63 @@ def test_ddpg_config_sets_exactly_the_owned_fields():
     keywords = {k.arg for node in ast.walk(tree) if isinstance(node, ast.Call)
                 for k in node.keywords if k.arg}
     assert set(C.DDPG_SET_BY_OPTIONS) <= keywords, set(C.DDPG_SET_BY_OPTIONS) - keywords
+
+
+def test_runtime_choices_are_resolved_written_to_toml_and_read_back(tmp_path, capsys):
+    import tomllib
+
+    import jax
+
+    from woa_jax.experiment import runtime
+
+    rc, out, _ = _main(["--preset", "smoke", "--compile-cache", "off", "--dry-run",
+                        "--run-dir", str(tmp_path / "r")], capsys)
+    assert rc == 0
+    text = out[out.index("preset = "):]
+    stored = tomllib.loads(text)
+    here = jax.default_backend()
+    assert stored["platform"] == here and stored["compile_cache"] == "off"
+    assert stored["lane_group"] == (1 if here == "cpu" else -1)  # the number, not 0 (auto)
+    assert stored["deterministic"] in (True, False) and stored["torcs_step_mode"] == ""
+    cfg = C.from_dict(stored)
+    assert C.toml_text(cfg) == text.rstrip("\n") + "\n"  # a lossless round trip
+    assert runtime.resolve(cfg) == cfg  # a resolved config resolves to itself
+    torcs = runtime.resolve(C.resolve("smoke", {"backend": "torcs"}))
+    assert torcs.torcs_step_mode in C.TORCS_STEP_MODES and torcs.lane_group == -1
+    assert C.from_dict(tomllib.loads(C.toml_text(torcs))) == torcs.replace(run_dir="")
+
+
+def test_resume_on_another_platform_is_refused_naming_it(tmp_path, capsys):
+    from woa_jax.experiment import runtime
+
+    d = tmp_path / "run"
+    d.mkdir()
+    cfg = runtime.resolve(C.resolve("smoke"))
+    (d / "config.toml").write_text(C.toml_text(cfg.replace(platform="gpu")))
+    rc, _, err = _main(["--resume", str(d)], capsys)
+    assert rc == 2 and "differs from the stored one in platform" in err
+    assert f"platform: stored 'gpu', requested {cfg.platform!r}" in err
+    (d / "config.toml").write_text(C.toml_text(cfg))
+    args = run.build_parser().parse_args(["--resume", str(d), "--torcs-step-mode", "native",
+                                          "--backend", "torcs"])
+    with pytest.raises(C.ConfigError, match="backend"):  # a result-changing option differs
+        run.config_from_args(args)
+    resumed, _ = run.config_from_args(run.build_parser().parse_args(
+        ["--resume", str(d), "--compile-cache", "/elsewhere"]))  # changes no result: allowed
+    assert resumed.compile_cache == "/elsewhere" and resumed.platform == cfg.platform
+
+
+def test_resume_of_a_config_stored_before_the_runtime_was_recorded(tmp_path):
+    """No platform, deterministic, torcs_step_mode or compile_cache keys, lane_group 0
+    (auto): it resumes, with auto resolved on this platform as that run's code did."""
+    d = _stored_run(tmp_path)
+    text = (d / "config.toml").read_text()
+    new = ("platform", "deterministic", "torcs_step_mode", "compile_cache")
+    (d / "config.toml").write_text("\n".join(
+        ln for ln in text.splitlines() if not ln.startswith(new)))
+    assert "lane_group = 0" in text
+    cfg, resume = run.config_from_args(run.build_parser().parse_args(["--resume", str(d)]))
+    assert resume and cfg.lane_group == C.auto_lane_group("jaxsim", cfg.platform)
+    from woa_jax.experiment import runstore
+
+    runstore.prepare_run_dir(d, cfg, resume=True)  # the run dir's own check agrees

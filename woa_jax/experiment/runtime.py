@@ -110,6 +110,16 @@ def uses_torcs(cfg: ExperimentConfig) -> bool:
     return "torcs" in (cfg.backend, cfg.resolved_validate_backend)
 
 
+def _check_platform(wanted: str) -> str:
+    here = jax.default_backend()  # starts JAX's backend
+    if wanted and wanted != here:
+        raise ConfigError(f"option 'platform': the run computes on {wanted!r}, but JAX runs "
+                          f"on {here!r} in this process (numerics differ between platforms); "
+                          f"allowed: {here!r}, or choose the platform with "
+                          f"JAX_PLATFORMS={wanted} before starting")
+    return here
+
+
 def resolve(cfg: ExperimentConfig) -> ExperimentConfig:
     """`cfg` with every runtime choice resolved into its fields and applied to this process.
 
@@ -125,15 +135,12 @@ def resolve(cfg: ExperimentConfig) -> ExperimentConfig:
         recorded (another platform, the flag no longer settable), or a bad step mode.
     """
     recorded = bool(cfg.platform)
+    if backend_started():
+        _check_platform(cfg.platform)
     det = _resolve_deterministic(cfg.deterministic, recorded)  # before JAX's backend starts
     if cfg.compile_cache.lower() not in _OFF:
         enable_compile_cache(cfg.compile_cache)
-    here = jax.default_backend()
-    if recorded and cfg.platform != here:
-        raise ConfigError(f"option 'platform': the run computes on {cfg.platform!r}, but JAX "
-                          f"runs on {here!r} in this process (numerics differ between "
-                          f"platforms); allowed: {here!r}, or choose the platform with "
-                          f"JAX_PLATFORMS={cfg.platform} before starting")
+    here = _check_platform(cfg.platform)
     step = cfg.torcs_step_mode
     if not step and uses_torcs(cfg):
         step = os.environ.get(STEP_MODE_ENV) or default_step_mode()
