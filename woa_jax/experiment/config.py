@@ -543,12 +543,14 @@ def diff(stored: dict[str, Any], requested: dict[str, Any]) -> list[str]:
     """Keys (results-changing ones only) whose values differ between two config dicts.
 
     A stored config written before the runtime was resolved (issue 15) has no platform (or
-    "") and may hold lane_group 0 (auto): its run computed on the platform that resumes it, with
-    what auto gave there, so those compare equal to the requested resolved values.
+    "") and no deterministic key, and may hold lane_group 0 (auto): its run computed on the
+    platform that resumes it, with what auto gave there and the flag as its process had it,
+    so those compare equal to the requested resolved values (as such runs resumed before).
     """
     stored = with_legacy_defaults(stored)
-    if not stored.get("platform"):  # not recorded
-        stored["platform"] = requested.get("platform", "")
+    for k in ("platform", "deterministic"):  # not recorded
+        if stored.get(k) in (None, ""):
+            stored[k] = requested.get(k, "")
     if stored.get("lane_group") == 0 and requested.get("platform"):
         stored["lane_group"] = auto_lane_group(stored.get("backend", "jaxsim"),
                                                requested["platform"])
