@@ -125,8 +125,12 @@ def test_report_ties_it_together(smoke):
 def test_resolved_config_written(smoke):
     d, _, _ = smoke
     stored = tomllib.loads((d / "config.toml").read_text())
-    assert C.resolve(None, stored) == C.resolve("smoke", {"progress": False})
-    assert C.diff(stored, C.resolve("smoke").to_dict()) == []
+    # the runtime choices, resolved by the command line: the numbers, not "auto"
+    here = {k: stored[k] for k in C.RUNTIME_KEYS}
+    assert here["platform"] and here["lane_group"] != 0 and here["deterministic"] is True
+    assert here["compile_cache"] == CACHE and here["torcs_step_mode"] == ""
+    assert C.resolve(None, stored) == C.resolve("smoke", {"progress": False, **here})
+    assert C.diff(stored, C.resolve("smoke", here).to_dict()) == []
 
 
 def test_smoke_reruns_as_a_resume_without_training(smoke):

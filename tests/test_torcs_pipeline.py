@@ -32,3 +32,10 @@ def test_smoke_preset_on_real_torcs(tmp_path):
     assert sum(c["episodes"] for c in pools.values()) > 0
     assert all(c["faults_detected"] == 0 for c in pools.values())
     assert "## TORCS processes (this session)" in (run_dir / "report.md").read_text()
+    # the step mode the run used is resolved at the root and recorded, as is the lane group
+    import tomllib
+
+    from torcs_bridge.batch_env import default_step_mode
+
+    stored = tomllib.loads((run_dir / "config.toml").read_text())
+    assert stored["torcs_step_mode"] == default_step_mode() and stored["lane_group"] == -1
