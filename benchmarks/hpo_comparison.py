@@ -294,10 +294,11 @@ def main(argv: list[str] | None = None) -> int:
     from woa_jax.experiment.hparams import search_space
     from woa_jax.experiment.progress import RunProgress
     from woa_jax.experiment.runstore import CONFIG_FILE, prepare_run_dir
-    from woa_jax.experiment.runtime import enable_compile_cache, machine_info
+    from woa_jax.experiment.runtime import enable_compile_cache, machine_info, resolve
 
     quick = {"n_whales": 4, "n_iterations": 3} if args.quick and not args.preset else {}
-    cfg = cfgmod.resolve(preset, {"progress": not args.no_progress, **quick})
+    # the runtime resolved before the work dir's config check (as the command line does)
+    cfg = resolve(cfgmod.resolve(preset, {"progress": not args.no_progress, **quick}))
     seeds = list(range(n_seeds))
     tag = f"{preset}-quick" if quick else preset
     work = Path(args.work_dir or f"runs/hpo_comparison-{tag}-{n_seeds}")
