@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import time
 from pathlib import Path
 
 from benchmarks.learning import car_options, greedy, torcs_greedy
+from woa_jax.experiment.runstore import json_text
 
 RESULTS = Path(__file__).parent / "results"
 TRACKS = ("aalborg", "alpine-1")
@@ -42,7 +42,7 @@ def write_results(out: Path, payload: dict, title: str, table: str) -> None:
     """A saved-agents benchmark's JSON (``payload``) and its table as ``.md`` under
     ``# title``; prints the table and where both went."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(payload, indent=1) + "\n")
+    out.write_text(json_text(payload, indent=1) + "\n")
     out.with_suffix(".md").write_text(f"# {title}\n\n" + table)
     print(table)
     print(f"wrote {out} and {out.with_suffix('.md')}")

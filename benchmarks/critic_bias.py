@@ -19,13 +19,13 @@ from __future__ import annotations
 import argparse
 import datetime
 import functools
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from benchmarks.agent_transfer import agent_files
+from woa_jax.experiment.runstore import json_text
 
 RESULTS = Path(__file__).parent / "results"
 CRASH_STEPS = 100
@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> None:
     out = {"date": datetime.date.today().isoformat(), "max_steps": max_steps,
            "crash_steps": CRASH_STEPS, "agents": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=1))
+    args.out.write_text(json_text(out, indent=1))
     args.out.with_suffix(".md").write_text(markdown(rows))
     print(markdown(rows))
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
 import platform
 import statistics
@@ -32,6 +31,7 @@ from ddpg_jax import DDPGConfig, HParams
 from ddpg_jax.learner import Learner, ddpg_update, learner_init
 from ddpg_jax.losses import actor_loss, batch_mask, critic_loss, td_target
 from ddpg_jax.replay import Batch
+from woa_jax.experiment.runstore import json_text
 
 OBS, ACT, BATCH = 29, 3, 64
 RESULTS = Path(__file__).resolve().parent / "results" / "ddpg_updates.json"
@@ -374,7 +374,7 @@ def main() -> None:
         "optimizer_free_bound": bound,
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(out, indent=2))
+    Path(args.out).write_text(json_text(out, indent=2))
     print(f"load average before/after: {load0[0]:.1f}/{load1[0]:.1f}; wrote {args.out}")
 
 

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from ddpg_jax.config import HP_NAMES
+from woa_jax.experiment.runstore import json_text
 
 OUT = Path(__file__).resolve().parent / "results"
 
@@ -158,7 +159,7 @@ def validate(exp, runs: dict[tuple, dict], seeds: list[int], ref: dict[str, Any]
         val = exp.engine.evaluate(jax.random.fold_in(jax.random.key(0), 2), trainer, state)
         score = np.asarray(val["episode_reward"], np.float64).mean(axis=1)
         exp.add_time("validation", time.monotonic() - t0)
-        cache.write_text(json.dumps(score.tolist()))
+        cache.write_text(json_text(score.tolist(), indent=None))
     for run, r in runs.items():
         r["validation_reward"] = float(score[lane_of[run]])
         r["final_training_fitness"] = float(res["fitness"][lane_of[run]])
@@ -310,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
     space = search_space(cfg.space)
     started = work / "started.json"  # the machine and commit that began the trainings
     if not started.exists():
-        started.write_text(json.dumps({**machine_info(), "loadavg_start": os.getloadavg()},
+        started.write_text(json_text({**machine_info(), "loadavg_start": os.getloadavg()},
                                       indent=1) + "\n")
     t0 = time.monotonic()
     with exp.progress:
@@ -341,7 +342,7 @@ def main(argv: list[str] | None = None) -> int:
                         "reference_validation_reward": ref_val[s],
                         "overhead_s": r["overhead_s"]} for (o, s), r in runs.items()]}
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1, default=float) + "\n")
+    out.write_text(json_text(result, indent=1) + "\n")
     out.with_suffix(".md").write_text(f"# HPO comparison\n\n`{result['command']}` "
                                       f"({train_s / 60:.1f} min of training)\n\n{table}\n")
     print(table)

@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
 import statistics
 import time
 from pathlib import Path
+
+from woa_jax.experiment.runstore import json_text
 
 RESULTS = Path(__file__).parent / "results" / "lane_groups.json"
 # (label, actor widths, critic widths, whales, max batch): the quick and paper presets' nets
@@ -105,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
                        "load_avg_start": load0, "load_avg_end": load1}}
     print(f"load {load0[0]:.1f} -> {load1[0]:.1f} on {os.cpu_count()} cores")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(out, indent=1) + "\n")
+    RESULTS.write_text(json_text(out, indent=1) + "\n")
     print(f"wrote {RESULTS}")
     return 0
 

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from ddpg_jax.config import HP_NAMES, REFERENCE_HP
+from woa_jax.experiment.runstore import json_text
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -741,7 +742,7 @@ def merge(paths: list[str], out_path: Path) -> int:
 def write_outputs(out: dict, out_path: Path) -> None:
     """The JSON, the summary table (.md) and the learning-curve plot (.png)."""
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    out_path.write_text(json.dumps(out, indent=1) + "\n")
+    out_path.write_text(json_text(out, indent=1) + "\n")
     table = summary_markdown(out["runs"])
     out_path.with_suffix(".md").write_text(
         "# benchmarks.learning: greedy distances per seed (lap: a whole lap of Aalborg)\n\n"

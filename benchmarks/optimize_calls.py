@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 from benchmarks.woa_functions import MEALPY_PYTHON, ROOT, _machine, run_mealpy
+from woa_jax.experiment.runstore import json_text
 
 DIM, WHALES, ITERATIONS = 30, 30, 500
 LO, HI = -100.0, 100.0  # F1's box
@@ -200,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
               "notes": NOTES}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1) + "\n")
+    out.write_text(json_text(result, indent=1) + "\n")
     print(f"wrote {out}")
     return 0
 

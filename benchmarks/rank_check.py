@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from woa_jax.experiment.runstore import json_text
 
 RESULTS = Path(__file__).parent / "results"
 BACKENDS = ("jaxsim", "torcs")
@@ -129,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         "fitness": {b: f.tolist() for b, f in fit.items()}, **corr,
         "wall_s": {b: round(w, 1) for b, w in wall.items()},
         "date": datetime.datetime.now().isoformat(timespec="seconds")}
-    out.write_text(json.dumps(payload, indent=1) + "\n")
+    out.write_text(json_text(payload, indent=1) + "\n")
     out.with_suffix(".md").write_text("# Rank check: WOA's fitness on both backends\n\n" + table)
     print(table)
     print(f"wrote {out} and {out.with_suffix('.md')}")

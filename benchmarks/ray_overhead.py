@@ -21,13 +21,14 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
 import platform
 import statistics
 import tempfile
 import time
 from pathlib import Path
+
+from woa_jax.experiment.runstore import json_text
 
 RESULTS = Path(__file__).parent / "results" / "ray_overhead.json"
 TARGET = 0.15
@@ -167,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     print("  warm-up incl. compile: " + ", ".join(f"{k} {v:.1f} s" for k, v in warm.items())
           + f"; load {load0[0]:.1f} -> {load1[0]:.1f} on {os.cpu_count()} cores")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(out, indent=1) + "\n")
+    RESULTS.write_text(json_text(out, indent=1) + "\n")
     print(f"wrote {RESULTS}")
     return 0
 

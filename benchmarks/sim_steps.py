@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime
-import json
 import os
 import platform
 import statistics
@@ -28,6 +27,7 @@ import numpy as np
 import sim_track.env as env_mod
 from sim_track.env import SimTrackEnv
 from sim_track.scripted import scripted_action
+from woa_jax.experiment.runstore import json_text
 
 RESULTS = Path(__file__).parent / "results" / "sim_steps.json"
 
@@ -188,7 +188,7 @@ def main(argv: list[str] | None = None) -> None:
     if car_kw:
         out = out.with_name(out.stem + f"_{args.car}.json")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    out.write_text(json_text(result, indent=2) + "\n")
     print(f"wrote {out}")
 
 

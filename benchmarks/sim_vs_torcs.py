@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import math
 import time
 from pathlib import Path
@@ -47,6 +46,7 @@ from sim_track.scripted import scripted_action
 from torcs_bridge import protocol
 from torcs_bridge.client import EpisodeOver, ScrClient
 from torcs_bridge.launcher import RaceConfig, TorcsProcess
+from woa_jax.experiment.runstore import json_text
 
 RESULTS = Path(__file__).parent / "results" / "sim_vs_torcs.json"
 STRAIGHT = "e-track-2"
@@ -815,7 +815,7 @@ def main() -> None:
         ],
         "plots": pngs,
     }
-    out_path.write_text(json.dumps(res, indent=1))
+    out_path.write_text(json_text(res, indent=1))
     for m in metrics:
         rel = "-" if m["rel_error"] is None else f"{100 * m['rel_error']:.1f} %"
         print(f"{'ok ' if m['ok'] else 'NO ' if m['ok'] is False else '   '} {m['name']}: "

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
 import platform
 import statistics
@@ -39,6 +38,7 @@ from torcs_bridge.batch_env import TorcsBatchEnv
 from torcs_bridge.client import ScrClient
 from torcs_bridge.launcher import RaceConfig, TorcsProcess
 from torcs_bridge.pool import EpisodeRules, TorcsPool
+from woa_jax.experiment.runstore import json_text
 
 RESULT = Path(__file__).resolve().parent / "results" / "torcs_steps.json"
 
@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         "date": datetime.datetime.now().isoformat(timespec="seconds"),
     }
     RESULT.parent.mkdir(parents=True, exist_ok=True)
-    RESULT.write_text(json.dumps(result, indent=2))
+    RESULT.write_text(json_text(result, indent=2))
     print(f"load average before {load0[0]:.1f}, after {load1[0]:.1f} on {os.cpu_count()} CPUs;"
           f" wrote {RESULT}")
     return 0

@@ -32,6 +32,8 @@ import statistics
 import time
 from pathlib import Path
 
+from woa_jax.experiment.runstore import json_text
+
 RESULTS = Path(__file__).parent / "results" / "train_throughput.json"
 MAX_BATCH = 512  # the wide space's upper bound: what the old path pads every whale to
 
@@ -324,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
                        "load_avg_start": load0, "load_avg_end": os.getloadavg()}}
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=1) + "\n")
+    path.write_text(json_text(out, indent=1) + "\n")
     print(f"wrote {path}")
     return 0
 

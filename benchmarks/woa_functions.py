@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from woa_jax.experiment.runstore import json_text
+
 ROOT = Path(__file__).resolve().parents[1]
 MEALPY_PYTHON = ROOT / ".venv-mealpy" / "bin" / "python"
 COMPARE = ("F1", "F5", "F9", "F10")
@@ -292,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
         result["mealpy_finals"] = {k: v for k, v in mealpy.items() if isinstance(v, dict)}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1) + "\n")
+    out.write_text(json_text(result, indent=1) + "\n")
     print(f"\nwrote {out}")
     return 0
 

@@ -29,7 +29,6 @@ final leader, and the share of evaluated points within 1 % of each bound (a unif
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -39,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.woa_functions import ROOT, _machine
+from woa_jax.experiment.runstore import json_text
 
 OPTIMIZERS = {  # label -> optimize() keywords
     "woa": {"optimizer": "woa", "variant": "reference"},
@@ -365,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
     result = {"benchmark": "woa_shifted", "config": cfg, "machine": machine,
               "wall_s": {"functions": t1 - t0, "diagnostic": t2 - t1}, "functions": rows,
               "path_check": check, "diagnostic": diag, "markdown": md}
-    out.write_text(json.dumps(result, indent=1) + "\n")
+    out.write_text(json_text(result, indent=1) + "\n")
     out.with_suffix(".md").write_text(f"`{cfg['command']}`\n\n" + md)
     plot(diag, out.with_suffix(".png"))
     print(f"wrote {out}, {out.with_suffix('.md')}, {out.with_suffix('.png')} "

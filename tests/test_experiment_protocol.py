@@ -8,6 +8,7 @@ reward and steps equal the horizon.
 from __future__ import annotations
 
 import json
+import math
 import os
 
 import numpy as np
@@ -154,6 +155,58 @@ def test_resume_of_finished_run_trains_nothing(full_run):
     res, chunks = _run(_cfg(), d, resume=True)
     assert chunks == 0
     assert json.dumps(_comparable(res)) == json.dumps(_comparable(ref))
+
+
+def _no_nan(name):
+    raise ValueError(f"not strict JSON: {name}")
+
+
+def test_every_json_file_is_strict_and_reads_back_its_nan(full_run):
+    """The first episode's losses (before any update) are NaN: written as null, a strict
+    parser takes every file, and the records read back hold the NaN again."""
+    d, result, _ = full_run
+    assert any(math.isnan(x) for r in result["records"] for x in r["episode_critic_loss"])
+    files = sorted(d.rglob("*.json"))
+    assert len(files) >= 8
+    for f in files:
+        json.loads(f.read_text(), parse_constant=_no_nan)
+    assert "null" in (d / "whales.json").read_text()
+
+
+def test_a_run_dir_with_nan_fitness_reads_back_and_reports_as_before(full_run, tmp_path):
+    """A NaN fitness (a diverged whale) and an iteration without a finite fitness (best so
+    far -inf) go to disk as null and come back as NaN and -inf: the summaries, whales.csv
+    and the report are those of the values in memory."""
+    from woa_jax.experiment import records
+    from woa_jax.experiment.reporting import report
+
+    _, result, _ = full_run
+    recs = [dict(r) for r in result["records"]]
+    for r in recs[:2]:  # iteration 0: both whales diverged
+        r["fitness"], r["status"] = float("nan"), "diverged"
+    space = search_space("wide")
+    summary = records.search_summary(None, recs, space)
+    assert summary["iterations"][0]["best_so_far"] == -math.inf
+    runstore.atomic_write_json(tmp_path / "records.json", recs)
+    runstore.atomic_write_json(tmp_path / "search.json", summary)
+    runstore.atomic_write_json(tmp_path / "final.json", result["final"])
+    for f in ("records.json", "search.json", "final.json"):
+        json.loads((tmp_path / f).read_text(), parse_constant=_no_nan)
+    back = [records.record_from_json(r) for r in runstore.read_json(tmp_path / "records.json")]
+    assert math.isnan(back[0]["fitness"]) and json.dumps(back) == json.dumps(recs)
+    s_back = records.search_from_json(runstore.read_json(tmp_path / "search.json"))
+    assert json.dumps(s_back) == json.dumps(summary)
+    assert json.dumps(records.search_summary(None, back, space)) == json.dumps(summary)
+    f_back = records.final_from_json(runstore.read_json(tmp_path / "final.json"))
+    assert json.dumps(f_back) == json.dumps(result["final"])
+    mem = {**result, "records": recs, "search": summary}
+    disk = {**result, "records": back, "search": s_back, "final": f_back}
+    for res, out in ((mem, tmp_path / "mem"), (disk, tmp_path / "disk")):
+        out.mkdir()
+        report.write_report(out, res)
+    for name in ("whales.csv", "whales.json", "report.md", "table6.csv", "stats.json"):
+        assert (tmp_path / "mem" / name).read_bytes() == (tmp_path / "disk" / name).read_bytes()
+    assert ",nan,diverged," in (tmp_path / "disk" / "whales.csv").read_text()
 
 
 def test_fitness_is_cached_by_key_and_values(tmp_path):

@@ -88,6 +88,19 @@ def test_json_loads_and_is_consistent(smoke):
     assert result["seeds"]["master seed"] == "0"
 
 
+def _no_nan(name):
+    raise ValueError(f"not strict JSON: {name}")
+
+
+def test_every_json_file_is_strict(smoke):
+    """null, not NaN or Infinity: every JSON file of the run parses with a strict parser."""
+    d, _, _ = smoke
+    files = sorted(d.rglob("*.json"))
+    assert {"result.json", "whales.json", "stats.json", "timing.json"} <= {f.name for f in files}
+    for f in files:
+        json.loads(f.read_text(), parse_constant=_no_nan)
+
+
 def test_tables_filled(smoke):
     d, _, _ = smoke
     t5 = list(csv.reader((d / "table5.csv").open()))

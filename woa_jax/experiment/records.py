@@ -3,6 +3,7 @@ summary, as written to the run dir's JSON files."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -34,6 +35,47 @@ def records_from_results(iteration: int, eid: str, values: dict[str, Any],
         if "retries" in res:  # the Ray executor: reruns of the whale's task
             recs[-1]["retries"] = int(res["retries"][i])
     return recs
+
+
+CURVES = ("episode_reward", "episode_steps", "episode_distance", "episode_critic_loss",
+          "episode_actor_loss")
+
+
+def _nan(v: Any, none: float = math.nan) -> Any:
+    return none if v is None else v
+
+
+def _nans(xs: list[Any]) -> list[Any]:
+    return [_nan(x) for x in xs]
+
+
+def record_from_json(r: dict[str, Any]) -> dict[str, Any]:
+    """A whale record read from strict JSON, its NaN (written as null) restored."""
+    return {**r, "fitness": _nan(r["fitness"]), **{k: _nans(r[k]) for k in CURVES if k in r}}
+
+
+def search_from_json(s: dict[str, Any]) -> dict[str, Any]:
+    """A search summary read from strict JSON: NaN fitness and the -inf best of an iteration
+    without a finite fitness restored."""
+    its = [{**it, "fitness": _nans(it["fitness"]), "best_so_far": _nan(it["best_so_far"],
+                                                                        -math.inf)}
+           for it in s["iterations"]]
+    return {**s, "best_fitness": _nan(s["best_fitness"]), "iterations": its}
+
+
+def final_from_json(f: dict[str, Any]) -> dict[str, Any]:
+    """A final-stage summary read from strict JSON, its NaN restored."""
+    out = {}
+    for which, v in f.items():
+        runs = []
+        for run in v["runs"]:
+            run = {**run, "train": record_from_json(run["train"])}
+            for key in ("validation", "train_track_drive"):
+                if key in run:
+                    run[key] = {k: _nans(x) for k, x in run[key].items()}
+            runs.append(run)
+        out[which] = {**v, "runs": runs}
+    return out
 
 
 def _best_record(records: list[dict[str, Any]], best: dict[str, Any] | None) -> dict[str, Any]:

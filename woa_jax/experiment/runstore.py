@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import math
 import os
 import tempfile
 import time
@@ -51,23 +52,35 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         raise
 
 
-def _default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, tuple):
-        return list(o)
-    raise TypeError(f"not JSON-serialisable: {type(o)}")
+def strict(obj: Any) -> Any:
+    """`obj` with NumPy values as Python ones, tuples as lists and NaN/inf floats as None."""
+    if isinstance(obj, dict):
+        return {k: strict(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict(obj.tolist())
+    if isinstance(obj, np.generic):
+        return strict(obj.item())
+    if hasattr(obj, "__array__"):  # a JAX array
+        return strict(np.asarray(obj).tolist())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def json_text(obj: Any, indent: int | None = 1) -> str:
+    """Strict JSON of `obj` (see `strict`: NaN and inf become null); never NaN or Infinity."""
+    return json.dumps(strict(obj), indent=indent, allow_nan=False)
 
 
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
-    """JSON (NumPy arrays as lists; NaN/inf as JSON's NaN/Infinity) written atomically."""
-    atomic_write_bytes(path, json.dumps(obj, indent=1, default=_default).encode())
+    """Strict JSON (`json_text`: NumPy arrays as lists, NaN/inf as null) written atomically."""
+    atomic_write_bytes(path, json_text(obj).encode())
 
 
 def read_json(path: str | os.PathLike) -> Any:
-    """Load a JSON file."""
+    """Load a JSON file (null stays None; `records` restores the NaN of its numbers)."""
     return json.loads(Path(path).read_text())
 
 

@@ -41,8 +41,11 @@ from woa_jax.experiment.executors import Executor, Job, LocalExecutor
 from woa_jax.experiment.hparams import search_max_batch, search_space
 from woa_jax.experiment.progress import RunProgress
 from woa_jax.experiment.records import (
+    final_from_json,
     final_summary,
+    record_from_json,
     records_from_results,
+    search_from_json,
     search_summary,
     seeds_info,
 )
@@ -163,7 +166,7 @@ class Experiment:
         """Every whale record written so far, in (iteration, whale) order."""
         recs: list[dict[str, Any]] = []
         for p in sorted((self.run_dir / "records").glob("iter_*.json")):
-            recs += read_json(p)
+            recs += [record_from_json(r) for r in read_json(p)]
         return recs
 
     def search_iterations_done(self) -> int:
@@ -175,7 +178,7 @@ class Experiment:
         """Stage 1: the WOA search (resumed from its checkpoints); the search summary."""
         path = self.run_dir / SEARCH_FILE
         if path.exists():
-            return read_json(path)
+            return search_from_json(read_json(path))
         self.progress.phase(f"search ({self.cfg.optimizer}: {self.cfg.n_whales} trainings x "
                             f"{self.cfg.n_iterations} iterations)")
         done = self.search_iterations_done()
@@ -198,7 +201,7 @@ class Experiment:
         """Stages 2-3: train best and reference over n_seeds (one population), validate."""
         path = self.run_dir / FINAL_FILE
         if path.exists():
-            return read_json(path)
+            return final_from_json(read_json(path))
         s = self.cfg.n_seeds
         best = {n: search["best_values"][n] for n in HP_NAMES}
         values = {n: np.asarray([best[n]] * s + [REFERENCE_HP[n]] * s,

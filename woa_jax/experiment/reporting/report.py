@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -16,6 +15,7 @@ import numpy as np
 from ddpg_jax.config import HP_NAMES, REFERENCE_HP
 from woa_jax.experiment import stats
 from woa_jax.experiment.hparams import HP_LABELS
+from woa_jax.experiment.runstore import atomic_write_bytes, atomic_write_json
 
 SETS = ("reference", "optimised")
 
@@ -145,8 +145,12 @@ def _driving_lines(result: dict[str, Any], track: str, key: str, what: str, rule
 
 def write_table(out_dir: Path, name: str, header: list[str], rows: list[list[Any]]) -> None:
     """`name`.md and `name`.csv in out_dir."""
-    (out_dir / f"{name}.md").write_text(markdown_table(header, rows))
-    (out_dir / f"{name}.csv").write_text(csv_text(header, rows))
+    _write_text(out_dir / f"{name}.md", markdown_table(header, rows))
+    _write_text(out_dir / f"{name}.csv", csv_text(header, rows))
+
+
+def _write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode())
 
 
 RECORD_COLUMNS = ["iteration", "whale", *HP_NAMES, "fitness", "status", "episodes",
@@ -155,7 +159,7 @@ RECORD_COLUMNS = ["iteration", "whale", *HP_NAMES, "fitness", "status", "episode
 
 def write_records(out_dir: Path, records: list[dict[str, Any]]) -> None:
     """Every whale's record: whales.json (with learning curves) and whales.csv (one row each)."""
-    (out_dir / "whales.json").write_text(json.dumps(records, indent=1, default=_json_default))
+    atomic_write_json(out_dir / "whales.json", records)
     rows = []
     for r in records:
         rew = np.asarray(r["episode_reward"], float)
@@ -166,14 +170,6 @@ def write_records(out_dir: Path, records: list[dict[str, Any]]) -> None:
             float(rew[-1]) if rew.size else float("nan"),
         ])
     (out_dir / "whales.csv").write_text(csv_text(RECORD_COLUMNS, rows))
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON-serialisable: {type(o)}")
 
 
 def seed_scores(result: dict[str, Any], which: str) -> np.ndarray:
@@ -287,8 +283,8 @@ def write_report(out_dir: Path, result: dict[str, Any]) -> None:
     write_table(out_dir, "table6", h6, r6)
     write_records(out_dir, result["records"])
     st = statistics(result)
-    (out_dir / "stats.json").write_text(json.dumps(st, indent=1, default=_json_default))
-    (out_dir / "report.md").write_text(report_markdown(result, h5, r5, h6, r6, st))
+    atomic_write_json(out_dir / "stats.json", st)
+    _write_text(out_dir / "report.md", report_markdown(result, h5, r5, h6, r6, st))
 
 
 def report_markdown(result: dict[str, Any], h5, r5, h6, r6,
