@@ -36,12 +36,13 @@ def test_unknown_preset_is_refused_with_choices(capsys):
 
 
 @pytest.mark.parametrize("argv, words", [
-    (["--train-track", "monza"], ["option 'train_track'", "allowed: aalborg, alpine-1"]),
-    (["--preset", "smoke", "--warmup-steps", "100000"], ["option 'warmup_steps'", "allowed"]),
-    (["--whales", "1"], ["option 'n_whales'", ">= 2"]),
-    (["--actor-hidden", "a,b"], ["option 'actor_hidden'", "comma-separated integers"]),
-    (["--ddpg", "no_such_field=1"], ["option 'ddpg'"]),
-    (["--ddpg", "ou_dt"], ["option 'ddpg'", "KEY=VALUE"]),
+    (["--train-track", "monza"], ["option --train-track:", "allowed: aalborg, alpine-1"]),
+    (["--preset", "smoke", "--warmup-steps", "100000"], ["option --warmup-steps:", "allowed"]),
+    (["--whales", "1"], ["option --whales:", ">= 2"]),
+    (["--whales", "0"], ["option --whales:", ">= 2"]),
+    (["--actor-hidden", "a,b"], ["option --actor-hidden:", "comma-separated integers"]),
+    (["--ddpg", "no_such_field=1"], ["option --ddpg:"]),
+    (["--ddpg", "ou_dt"], ["option --ddpg:", "KEY=VALUE"]),
 ])
 def test_bad_input_fails_before_training(argv, words, tmp_path, capsys):
     run_dir = tmp_path / "run"
@@ -64,14 +65,34 @@ def test_unwritable_run_dir(tmp_path, capsys):
         rc, _, err = _main(["--preset", "smoke", "--run-dir", str(ro / "x")], capsys)
     finally:
         ro.chmod(0o700)
-    assert rc == 2 and "option 'run_dir': cannot write" in err
+    assert rc == 2 and "option --run-dir: cannot write" in err
 
 
 def test_run_dir_that_is_a_file(tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")
     rc, _, err = _main(["--preset", "smoke", "--run-dir", str(f / "sub")], capsys)
-    assert rc == 2 and "option 'run_dir'" in err
+    assert rc == 2 and "option --run-dir:" in err
+
+
+@pytest.mark.parametrize("toml, flags, words", [
+    ("n_whales = 0", [], ["option 'n_whales' (in ", ">= 2"]),
+    ("n_whales = 4", ["--whales", "0"], ["option --whales:"]),  # the flag wins, and is named
+    ("actor_hidden = [0]", [], ["option 'actor_hidden' (in "]),
+    ("train_track = 'monza'", [], ["option 'train_track' (in ", "allowed: aalborg"]),
+    ("[ddpg]\nnope = 1", [], ["option [ddpg] (in ", "unknown DDPGConfig field 'nope'"]),
+    ("[ddpg]\nou_dt = 0.5", ["--ddpg", "nope=1"], ["option --ddpg:", "'nope'"]),
+])
+def test_errors_name_the_flag_or_the_toml_key_the_user_wrote(toml, flags, words, tmp_path,
+                                                              capsys):
+    f = tmp_path / "cfg.toml"
+    f.write_text(toml + "\n")
+    rc, _, err = _main(["--preset", "smoke", "--config", str(f), *flags, "--dry-run"], capsys)
+    assert rc == 2
+    for w in words:
+        assert w in err, (w, err)
+    assert "option 'n_whales'" not in err or not flags  # never the field for a flag
+    assert err.count("\n") == 1 and "Traceback" not in err  # one line
 
 
 def test_dry_run_prints_budget_and_config(tmp_path, capsys):
@@ -125,7 +146,7 @@ def test_resume_of_a_run_stored_before_lane_groups_keeps_one_batch(tmp_path):
 
 def test_resume_needs_a_run_dir(tmp_path, capsys):
     rc, _, err = _main(["--resume", str(tmp_path)], capsys)
-    assert rc == 2 and "option 'resume'" in err and "config.toml" in err
+    assert rc == 2 and "option --resume:" in err and "config.toml" in err
 
 
 def test_live_progress_display_shows_phase_whales_best_and_eta():
@@ -205,3 +226,137 @@ def test_ddpg_config_sets_exactly_the_owned_fields():
     keywords = {k.arg for node in ast.walk(tree) if isinstance(node, ast.Call)
                 for k in node.keywords if k.arg}
     assert set(C.DDPG_SET_BY_OPTIONS) <= keywords, set(C.DDPG_SET_BY_OPTIONS) - keywords
+
+
+# ---- a whole run in-process on the probe env (seconds): logging, a full or read-only disk ----
+
+PROBE_ARGS = ["--preset", "smoke", "--whales", "2", "--iterations", "1", "--episodes", "3",
+              "--max-steps", "8", "--warmup-steps", "8", "--chunk-steps", "5", "--seeds", "1",
+              "--val-episodes", "2", "--val-max-steps", "8", "--actor-hidden", "8",
+              "--critic-hidden", "8,8", "--buffer-size", "512", "--checkpoint-every-s", "0",
+              "--no-calibrate"]
+_PROBE_TRAINERS: dict = {}  # compiled once for these tests (they share one config)
+
+
+@pytest.fixture
+def probe_cli(monkeypatch):
+    """run.main on the probe env of test_experiment_protocol (reward 1 per step)."""
+    from tests.test_experiment_protocol import probe_factory
+    from woa_jax.experiment.training import Engine
+
+    def engine(cfg):
+        eng = Engine(cfg, env_factory=probe_factory)
+        eng._trainers = _PROBE_TRAINERS
+        return eng
+
+    monkeypatch.setattr(run, "Engine", engine)
+    return lambda argv, capsys: _main([*PROBE_ARGS, *argv], capsys)
+
+
+def test_quiet_shows_no_progress_and_verbose_shows_debug(probe_cli, tmp_path, capsys):
+    rc, out, err = probe_cli(["--run-dir", str(tmp_path / "default")], capsys)
+    assert rc == 0, err
+    assert "trainings: 2 in the search" in out and "best whale: fitness 24" in out
+    assert "trainings | best" in err and "checkpoint written" not in err  # progress lines
+    rc, out, err = probe_cli(["--quiet", "--run-dir", str(tmp_path / "quiet")], capsys)
+    assert rc == 0 and out == "" and err == ""  # no progress, budget or summary lines
+    assert (tmp_path / "quiet" / "report.md").is_file()
+    rc, out, err = probe_cli(["-v", "--run-dir", str(tmp_path / "verbose")], capsys)
+    assert rc == 0 and "checkpoint written: " in err and "trainings | best" in err
+
+
+def test_a_notebook_sees_messages_and_silences_them_with_the_logging_level(capsys,
+                                                                         monkeypatch):
+    """Without the CLI (a fresh kernel: no logging configured) messages and progress lines
+    show on stderr; the logger's level or RunProgress(quiet=True) silences them."""
+    import logging
+
+    from woa_jax.experiment.progress import RunProgress
+
+    logger = logging.getLogger("woa_jax.experiment")
+    monkeypatch.setattr(logging.root, "handlers", [])  # pytest's capture handlers
+    monkeypatch.setattr(logger, "handlers", [])  # an earlier test's CLI handlers
+    monkeypatch.setattr(logger, "propagate", True)
+    monkeypatch.setattr(logger, "level", logging.NOTSET)
+
+    def shown(**kw):
+        with RunProgress(4, enabled=False, **kw) as p:
+            p.phase("search")
+            p.message("hello")
+        return capsys.readouterr().err
+
+    err = shown()
+    assert "hello" in err and "0.00/4 trainings" in err
+    assert shown(quiet=True) == ""
+    logger.setLevel(logging.WARNING)
+    assert shown() == ""
+
+
+def test_a_full_disk_mid_run_is_one_line_and_the_run_resumes(probe_cli, tmp_path, capsys,
+                                                             monkeypatch):
+    import errno
+    import os
+
+    real, calls = os.fsync, []
+
+    def fsync(fd):
+        calls.append(fd)
+        if len(calls) > 3:  # config.toml, the probe and a few writes pass; then the disk is full
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(fd)
+
+    d = tmp_path / "run"
+    monkeypatch.setattr(os, "fsync", fsync)
+    rc, _, err = probe_cli(["--quiet", "--run-dir", str(d)], capsys)  # stderr: the error only
+    monkeypatch.setattr(os, "fsync", real)
+    assert rc == 1, err
+    assert err.startswith("error: cannot write the run dir") and err.count("\n") == 1, err
+    assert "No space left on device" in err and f"({d}/" in err  # the file it was writing
+    assert f"resume with: python -m woa_jax.run --resume {d}" in err
+    rc, out, err = probe_cli(["--resume", str(d)], capsys)  # space again: it resumes
+    assert rc == 0 and "best whale: fitness 24" in out, err
+
+
+@pytest.mark.parametrize("resume", [False, True])
+def test_a_read_only_run_dir_is_refused_before_anything_starts(probe_cli, tmp_path, capsys,
+                                                                monkeypatch, resume):
+    """The writer is mocked (EROFS), as root writes through chmod; see the next test."""
+    import errno
+    import os
+
+    from woa_jax.experiment import runstore
+
+    d = _stored_run(tmp_path, **dict(zip(
+        ["n_whales", "n_iterations", "episodes", "max_steps", "warmup_steps", "chunk_steps",
+         "n_seeds", "val_episodes", "val_max_steps", "actor_hidden", "critic_hidden",
+         "buffer_size", "checkpoint_every_s"],
+        [2, 1, 3, 8, 8, 5, 1, 2, 8, [8], [8, 8], 512, 0.0], strict=True))) if resume else \
+        tmp_path / "new"
+
+    def read_only(path, data):
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
+
+    monkeypatch.setattr(runstore, "atomic_write_bytes", read_only)
+    started = []
+    monkeypatch.setattr(run.Experiment, "run", lambda self: started.append(1))
+    argv = ["--resume", str(d)] if resume else ["--run-dir", str(d)]
+    rc, _, err = probe_cli(argv, capsys)
+    assert rc == 2 and not started
+    flag = "--resume" if resume else "--run-dir"
+    assert err.startswith(f"error: option {flag}: cannot write to") and err.count("\n") == 1
+    assert "Read-only file system" in err
+
+
+def test_a_chmod_read_only_run_dir_is_refused_on_resume(tmp_path, capsys):
+    import os
+
+    d = _stored_run(tmp_path)
+    d.chmod(0o500)
+    try:
+        if os.access(d, os.W_OK):
+            pytest.skip("this user writes through chmod 500 (root): the mocked test above "
+                        "covers the check")
+        rc, _, err = _main(["--resume", str(d), "--no-calibrate"], capsys)
+    finally:
+        d.chmod(0o700)
+    assert rc == 2 and "option --resume: cannot write" in err

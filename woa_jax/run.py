@@ -9,8 +9,11 @@ from woa_jax.experiment.runtime import deterministic_cpu
 def console_main() -> int:
     """Run the experiment's command line with the deterministic CPU flag set first."""
     deterministic_cpu()  # before JAX starts its backend (importing it does not)
-    from woa_jax.experiment.cli import main
-
+    try:
+        from woa_jax.experiment.cli import main
+    except KeyboardInterrupt:  # Ctrl-C while the packages load: nothing started yet
+        print("interrupted: stopped before the run started", file=sys.stderr)
+        return 130
     return main()
 
 

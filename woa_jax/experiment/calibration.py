@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import jax
 import numpy as np
@@ -11,7 +12,7 @@ from ddpg_jax.config import REFERENCE_HP
 from woa_jax.experiment import config as cfgmod
 from woa_jax.experiment.config import ExperimentConfig
 from woa_jax.experiment.stages import Experiment
-from woa_jax.experiment.training import hparams
+from woa_jax.experiment.training import Interrupted, hparams
 
 
 def calibrate(exp: Experiment) -> dict[str, float]:
@@ -22,6 +23,7 @@ def calibrate(exp: Experiment) -> dict[str, float]:
     ``batch_bucket_step``: this is a drawn population's expected cost), and its own key, so
     it changes nothing in the run; the compiled trainer is cached and reused by the search.
     Returns compile_s, chunk_s and pop_steps_per_s (population env steps per second).
+    Raises Interrupted after a chunk when ``exp.stop_requested`` (Ctrl-C).
     """
     cfg = exp.cfg
     n = cfg.n_whales
@@ -29,18 +31,21 @@ def calibrate(exp: Experiment) -> dict[str, float]:
     dim = exp.space.dims["batch_size"]
     hp = hparams({**{k: np.full(n, v) for k, v in REFERENCE_HP.items()},
                   "batch_size": np.linspace(dim.lo, dim.hi, n).round().astype(np.int32)})
+    def chunk(state: Any) -> Any:
+        state = jax.block_until_ready(trainer.run_chunk(state))
+        if exp.stop_requested:
+            raise Interrupted("stopped during the calibration, before the run's first training")
+        return state
+
     t0 = time.monotonic()
-    state = trainer.init(jax.random.fold_in(exp.root_key, 99), hp)
-    state = trainer.run_chunk(state)
-    jax.block_until_ready(state)
+    state = chunk(trainer.init(jax.random.fold_in(exp.root_key, 99), hp))
     compile_s = time.monotonic() - t0
     while (not trainer.is_done(state)
            and int(np.min(trainer.progress(state)["steps"])) < cfg.warmup_steps):
-        state = trainer.run_chunk(state)
+        state = chunk(state)
     steps0 = trainer.progress(state)["steps"].max()
     t1 = time.monotonic()
-    state = trainer.run_chunk(state)
-    jax.block_until_ready(state)
+    state = chunk(state)
     chunk_s = time.monotonic() - t1
     steps = max(int(trainer.progress(state)["steps"].max() - steps0), 1)
     return {"compile_s": compile_s, "chunk_s": chunk_s, "pop_steps_per_s": steps / chunk_s}

@@ -10,9 +10,13 @@ positions, every whale's record, and report.md.
 from __future__ import annotations
 
 import argparse
+import errno
+import logging
+import os
 import shlex
 import signal
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
@@ -26,12 +30,15 @@ from woa_jax.experiment.config import HELP, ConfigError, ExperimentConfig
 from woa_jax.experiment.executors import EXECUTORS, make_executor
 from woa_jax.experiment.hparams import SPACES
 from woa_jax.experiment.presets import PRESET_NAMES, PRESETS
+from woa_jax.experiment.progress import StdStream
 from woa_jax.experiment.reporting import report
 from woa_jax.experiment.runstore import SEARCH_FILE
 from woa_jax.experiment.runtime import deterministic_cpu, enable_compile_cache
 from woa_jax.experiment.stages import Experiment
 from woa_jax.experiment.training import Engine, Interrupted, ddpg_config
 from woa_jax.optimizers import OPTIMIZERS
+
+log = logging.getLogger(__name__)  # the command's own lines (stdout)
 
 # flag name -> config field (flags are the field names with dashes, except these)
 ALIASES = {"n_whales": "whales", "n_iterations": "iterations", "n_seeds": "seeds"}
@@ -136,6 +143,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "most of the compile time; results are unchanged")
     p.add_argument("--no-progress", dest="progress", action="store_const", const=False,
                    default=None, help="no live progress display (log lines only)")
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="warnings and errors only: no progress, budget or summary lines")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="also debug messages (checkpoints written, trainings reused)")
     add_executor_args(p)
     return p
 
@@ -200,6 +211,30 @@ def config_from_args(args: argparse.Namespace) -> tuple[ExperimentConfig, bool]:
     return cfg, True
 
 
+def as_given(err: ConfigError, args: argparse.Namespace) -> ConfigError:
+    """`err` naming the option as the user gave it: the flag typed (``--whales``), else the
+    key of the --config file (``'n_whales' (in FILE)``), else the config name."""
+    name = err.option
+    if name is None:
+        return err
+    if name in ("config", "resume"):
+        return err.naming(f"--{name}")
+    try:
+        toml = cfgmod.load_toml(args.config) if args.config else {}
+    except ConfigError:
+        toml = {}
+    if name == "ddpg":
+        keys = [item.split("=", 1)[0].strip() for item in args.ddpg]
+        if args.ddpg and ("ddpg" not in toml or any(k and k in str(err) for k in keys)):
+            return err.naming("--ddpg")
+        return err.naming(f"[ddpg] (in {args.config})") if "ddpg" in toml else err
+    if getattr(args, name, None) is not None:
+        return err.naming(_flag(name))
+    if name in toml:
+        return err.naming(f"{name!r} (in {args.config})")
+    return err
+
+
 def preflight(cfg: ExperimentConfig) -> None:
     """Checks that need the packages (backend installed, DDPGConfig fields, tracks)."""
     check_backend(cfg.backend)
@@ -220,27 +255,53 @@ def _minutes(s: float) -> str:
     return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min"
 
 
-def print_budget(cfg: ExperimentConfig, run_dir: Path, out: Any = None) -> None:
-    """The run's work in trainings, env steps and updates (upper bounds)."""
-    out = out or sys.stdout
+def budget_lines(cfg: ExperimentConfig, run_dir: Path) -> list[str]:
+    """The run's work in trainings, env steps and updates (upper bounds), as lines."""
     b = cfgmod.budget(cfg)
     per = (f"{cfg.total_steps} steps" if cfg.total_steps
            else f"{cfg.episodes} episodes of <= {cfg.max_steps} steps")
-    print(f"woa_jax.run: preset {cfg.preset}, backend {cfg.backend}, run dir {run_dir}", file=out)
-    print(f"  trainings: {b['search_trainings']} in the search ({cfg.n_whales} whales x "
-          f"{cfg.n_iterations} iterations) + {b['final_trainings']} final (optimised and "
-          f"reference x {cfg.n_seeds} seeds) = {b['trainings']}, each {per}", file=out)
-    print(f"  env steps <= {b['train_env_steps_max']:,} in training + "
-          f"{b['val_env_steps_max']:,} in validation; agent updates <= {b['updates_max']:,}",
-          file=out)
-    print(f"  networks: actor {list(cfg.actor_hidden)}, critic {list(cfg.critic_hidden)}; "
-          f"buffer {cfg.buffer_size:,}; warm-up {cfg.warmup_steps} steps", file=out)
+    return [
+        f"woa_jax.run: preset {cfg.preset}, backend {cfg.backend}, run dir {run_dir}",
+        f"  trainings: {b['search_trainings']} in the search ({cfg.n_whales} whales x "
+        f"{cfg.n_iterations} iterations) + {b['final_trainings']} final (optimised and "
+        f"reference x {cfg.n_seeds} seeds) = {b['trainings']}, each {per}",
+        f"  env steps <= {b['train_env_steps_max']:,} in training + "
+        f"{b['val_env_steps_max']:,} in validation; agent updates <= {b['updates_max']:,}",
+        f"  networks: actor {list(cfg.actor_hidden)}, critic {list(cfg.critic_hidden)}; "
+        f"buffer {cfg.buffer_size:,}; warm-up {cfg.warmup_steps} steps",
+    ]
+
+
+def configure_logging(quiet: bool = False, verbose: bool = False) -> None:
+    """The command's logging: its own lines on stdout, the experiment's on stderr; level
+    WARNING with quiet, DEBUG with verbose, else INFO."""
+    level = logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO
+    for name, stream in (("woa_jax.experiment", "stderr"), (__name__, "stdout")):
+        logger = logging.getLogger(name)
+        for h in [h for h in logger.handlers if getattr(h, "woa_cli", False)]:
+            logger.removeHandler(h)
+        handler = StdStream(stream)
+        handler.woa_cli = True
+        logger.addHandler(handler)
+        logger.setLevel(level)
+        logger.propagate = False
+
+
+# errors of a full or read-only disk: one line, not a traceback
+DISK_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
 
 
 def main(argv: list[str] | None = None) -> int:
-    """CLI entry point; returns the exit status (2: bad input, 130: interrupted)."""
+    """CLI entry point; returns the exit status (1: the disk failed, 2: bad input,
+    130: interrupted)."""
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
+    configure_logging(args.quiet, args.verbose)
+    with SigintStop() as stopper:
+        return _main(args, argv, stopper)
+
+
+def _main(args: argparse.Namespace, argv: list[str], stopper: SigintStop) -> int:
     enable_compile_cache(args.compile_cache)
     try:
         cfg, resume = config_from_args(args)
@@ -253,52 +314,114 @@ def main(argv: list[str] | None = None) -> int:
         command = "python -m woa_jax.run " + shlex.join(argv)
         exp = Experiment(cfg, engine=engine, command=command.strip(), executor=executor)
         if args.dry_run:
-            print_budget(cfg, exp.run_dir)
+            print("\n".join(budget_lines(cfg, exp.run_dir)))
             print(cfgmod.toml_text(cfg))
             return 0
         exp.prepare(resume=resume)
     except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
+        print(f"error: {as_given(err, args)}", file=sys.stderr)
         return 2
-    print_budget(cfg, exp.run_dir)
-    if not args.no_calibrate and not (exp.run_dir / SEARCH_FILE).exists():
-        t0 = time.monotonic()
-        cal = calibrate(exp)
-        est = estimate(cfg, cal)
-        print(f"  calibration ({time.monotonic() - t0:.1f} s): compile {cal['compile_s']:.1f} s,"
-              f" {cal['pop_steps_per_s']:.0f} population steps/s ({cfg.n_whales} whales)")
-        print(f"  estimated time <= {_minutes(est['total_s'])} (search <= "
-              f"{_minutes(est['search_s'])}, final <= {_minutes(est['final_s'])}, validation "
-              f"~{_minutes(est['validation_s'])}, compiles ~{_minutes(est['compile_s'])}); "
-              "episodes that end early make it shorter", flush=True)
-    install_sigint(exp)
+    stopper.exp = exp
+    resume_hint = f"resume with: python -m woa_jax.run --resume {exp.run_dir}"
     try:
+        for line in budget_lines(cfg, exp.run_dir):
+            log.info(line)
+        if not args.no_calibrate and not (exp.run_dir / SEARCH_FILE).exists():
+            t0 = time.monotonic()
+            cal = calibrate(exp)
+            est = estimate(cfg, cal)
+            log.info(f"  calibration ({time.monotonic() - t0:.1f} s): compile "
+                     f"{cal['compile_s']:.1f} s, {cal['pop_steps_per_s']:.0f} population "
+                     f"steps/s ({cfg.n_whales} whales)")
+            log.info(f"  estimated time <= {_minutes(est['total_s'])} (search <= "
+                     f"{_minutes(est['search_s'])}, final <= {_minutes(est['final_s'])}, "
+                     f"validation ~{_minutes(est['validation_s'])}, compiles "
+                     f"~{_minutes(est['compile_s'])}); episodes that end early make it "
+                     "shorter")
         result = exp.run()
     except Interrupted as err:
-        print(f"\ninterrupted: {err}\nresume with: python -m woa_jax.run --resume {exp.run_dir}",
-              file=sys.stderr)
+        print(f"interrupted: {err}; {resume_hint}", file=sys.stderr)
         return 130
+    except OSError as err:
+        if err.errno not in DISK_ERRNOS:
+            raise
+        where = f" ({err.filename})" if err.filename else ""
+        print(f"error: cannot write the run dir {exp.run_dir}: {err.strerror}{where}; "
+              f"make room (or make it writable) and {resume_hint}", file=sys.stderr)
+        return 1
     s = result["search"]
     best = ", ".join(f"{k}={v:.4g}" for k, v in s["best_values"].items())
-    print(f"best whale: fitness {s['best_fitness']:.4g}; {best}")
-    print(report.verdict(result))
+    log.info(f"best whale: fitness {s['best_fitness']:.4g}; {best}")
+    log.info(report.verdict(result))
     if s.get("warning"):
-        print(f"warning: {s['warning']}")
-    print(f"report: {exp.run_dir / 'report.md'}")
+        log.warning(f"warning: {s['warning']}")
+    log.info(f"report: {exp.run_dir / 'report.md'}")
     return 0
 
 
-def install_sigint(exp: Experiment) -> None:
-    """SIGINT sets exp.stop_requested (checkpoint after the chunk); a second one aborts."""
+def _abort(text: str, exp: Experiment | None = None) -> None:
+    """Print one line and end the process now, closing the run's TORCS processes first
+    (the atexit hooks are skipped: JAX's may wait for the compile in the main thread)."""
+    print(text, file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    try:
+        if exp is not None:
+            exp.engine.close()
+    finally:
+        os._exit(130)
 
-    def handler(signum: int, frame: Any) -> None:
-        if exp.stop_requested:
-            raise KeyboardInterrupt
-        exp.stop_requested = True
-        print("\nSIGINT: stopping after the current chunk with a checkpoint "
-              "(press Ctrl-C again to abort)", file=sys.stderr, flush=True)
 
-    signal.signal(signal.SIGINT, handler)
+class SigintStop:
+    """Ctrl-C during a run: the first stops it after the current chunk, with a checkpoint
+    (`Experiment.stop_requested`); the second stops it at once. Both say so at once, also
+    during a compile (minutes inside XLA, where Python's own handler would wait): a thread
+    reads the signal from `signal.set_wakeup_fd`. Outside the main thread it does nothing."""
+
+    def __init__(self) -> None:
+        self.exp: Experiment | None = None
+        self.count = 0
+        self._on = False
+
+    def __enter__(self) -> SigintStop:
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        self._r, self._w = os.pipe()
+        os.set_blocking(self._w, False)
+        self._old_fd = signal.set_wakeup_fd(self._w, warn_on_full_buffer=False)
+        self._old = signal.signal(signal.SIGINT, lambda signum, frame: None)
+        threading.Thread(target=self._watch, name="woa-jax-sigint", daemon=True).start()
+        self._on = True
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._on:
+            signal.signal(signal.SIGINT, self._old)
+            signal.set_wakeup_fd(self._old_fd)
+            os.close(self._w)  # the thread reads EOF and ends
+            self._on = False
+
+    def _watch(self) -> None:
+        try:
+            while data := os.read(self._r, 64):
+                for signum in data:
+                    if signum == signal.SIGINT:
+                        self.interrupt()
+        finally:
+            os.close(self._r)
+
+    def interrupt(self) -> None:
+        """One Ctrl-C."""
+        self.count += 1
+        if self.exp is None:
+            _abort("interrupted: stopped before the run started")
+        elif self.count == 1:
+            self.exp.stop_requested = True
+            print("Ctrl-C: stopping after the current chunk with a checkpoint (Ctrl-C again "
+                  "stops at once)", file=sys.stderr, flush=True)
+        else:
+            _abort("interrupted: stopped at once by a second Ctrl-C (the work since the last "
+                   f"checkpoint is lost); resume with: python -m woa_jax.run --resume "
+                   f"{self.exp.run_dir}", self.exp)
 
 
 if __name__ == "__main__":

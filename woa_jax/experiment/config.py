@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -42,6 +43,17 @@ NON_RESULT_KEYS = ("run_dir", "checkpoint_every_s", "progress")
 
 class ConfigError(ValueError):
     """Bad experiment configuration; the message names the option and the allowed values."""
+
+    @property
+    def option(self) -> str | None:
+        """The config name the message begins with ("option 'NAME': ..."), if any."""
+        m = re.match(r"option '(\w+)'", str(self))
+        return m.group(1) if m else None
+
+    def naming(self, name: str) -> ConfigError:
+        """The same error naming the option as `name` (the flag or the key the user wrote)."""
+        return ConfigError(re.sub(r"^option '\w+'", lambda _: f"option {name}", str(self),
+                                  count=1))
 
 
 @dataclass(frozen=True)

@@ -2,10 +2,15 @@
 
 Shows the phase (search iteration i/T, final trainings, validation), each whale's training
 progress, the best fitness so far, the run's overall progress and the ETA.
+
+Messages and log lines go to the ``woa_jax.experiment`` logger at INFO; with that logger
+above INFO (``--quiet``, or ``logging.getLogger("woa_jax.experiment").setLevel("WARNING")``
+in a notebook) nothing is shown, not even the live display.
 """
 
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from typing import Any
@@ -21,6 +26,33 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+log = logging.getLogger("woa_jax.experiment")
+
+
+class StdStream(logging.StreamHandler):
+    """A handler writing to sys.stderr or sys.stdout as it is at each message (so the live
+    display, which redirects it, prints the message above itself)."""
+
+    def __init__(self, name: str = "stderr"):
+        super().__init__()
+        self._name = name
+
+    @property
+    def stream(self) -> Any:  # noqa: D102
+        return getattr(sys, self._name)
+
+    @stream.setter
+    def stream(self, value: Any) -> None:
+        pass
+
+
+def default_logging() -> None:
+    """Show the experiment's INFO messages on stderr unless logging is configured already."""
+    if not log.hasHandlers():
+        log.addHandler(StdStream())
+        if log.level == logging.NOTSET:
+            log.setLevel(logging.INFO)
+
 
 class RunProgress:
     """Progress of the whole run in units of trainings (a whale's share of its budget).
@@ -28,16 +60,17 @@ class RunProgress:
     Args:
       total: the run's number of trainings (search and final), the ETA's denominator.
       enabled: use the live display on a terminal (otherwise: plain log lines).
-      quiet: print nothing at all.
+      quiet: show nothing at all (as does the ``woa_jax.experiment`` logger above INFO).
       console: a rich Console (default: stderr).
       log_every_s: seconds between plain log lines when not on a terminal.
     """
 
     def __init__(self, total: int, enabled: bool = True, console: Console | None = None,
                  log_every_s: float = 15.0, quiet: bool = False):
+        default_logging()
         self.console = console or Console(stderr=True)
-        self.enabled = not quiet
-        self.live = enabled and not quiet and self.console.is_terminal
+        self.quiet = quiet
+        self.live = enabled and self.console.is_terminal
         self.total = max(int(total), 1)
         self.done = 0.0  # finished trainings
         self.current = 0.0  # share of the trainings in flight
@@ -50,8 +83,13 @@ class RunProgress:
         self._progress: Progress | None = None
         self._task = None
 
+    @property
+    def enabled(self) -> bool:
+        """Whether anything is shown (not quiet, and the logger shows INFO)."""
+        return not self.quiet and log.isEnabledFor(logging.INFO)
+
     def __enter__(self) -> RunProgress:
-        if self.live:
+        if self.live and self.enabled:
             self._progress = Progress(
                 TextColumn("[bold]{task.fields[phase]}"),
                 BarColumn(),
@@ -100,8 +138,8 @@ class RunProgress:
 
     def message(self, text: str) -> None:
         """A line above the display (or to the log)."""
-        if self.enabled:
-            self.console.print(text)
+        if not self.quiet:
+            log.info(text)
 
     def _draw(self, force: bool = False) -> None:
         if not self.enabled:
@@ -119,6 +157,5 @@ class RunProgress:
         frac = min((self.done + self.current) / self.total, 1.0)
         eta = el / frac * (1 - frac) if frac > 0.01 and self.done + self.current > 0 else None
         eta_s = f"{eta:.0f}s" if eta is not None else "?"
-        print(f"[{el:6.0f}s] {self.phase_name} | {self.done + self.current:.2f}/{self.total} "
-              f"trainings | best {best} | ETA ~{eta_s} (this session) | whales {self.whales}",
-              file=sys.stderr, flush=True)
+        log.info(f"[{el:6.0f}s] {self.phase_name} | {self.done + self.current:.2f}/{self.total} "
+                 f"trainings | best {best} | ETA ~{eta_s} (this session) | whales {self.whales}")

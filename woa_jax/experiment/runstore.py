@@ -37,8 +37,11 @@ STATE_FILE = "state.msgpack"  # in a training's work dir: its last checkpoint
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write `data` to `path` atomically (same-directory temp file + os.replace)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as err:
+        raise _named(err, path) from err
     os.fchmod(fd, 0o644)  # mkstemp makes 0600; run dirs are meant to be shared and read
     try:
         with os.fdopen(fd, "wb") as f:
@@ -46,10 +49,17 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as err:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(err, OSError) and err.filename is None:
+            raise _named(err, path) from err  # a full disk fails in write or fsync: no name
         raise
+
+
+def _named(err: OSError, path: Path) -> OSError:
+    """err with the file it was writing (errno and message kept)."""
+    return OSError(err.errno, err.strerror, str(path))
 
 
 def strict(obj: Any) -> Any:
@@ -124,8 +134,22 @@ def default_run_dir(cfg: ExperimentConfig) -> Path:
     return Path("runs") / f"{cfg.preset}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
+def check_writable(run_dir: Path, option: str = "run_dir") -> None:
+    """Create run_dir and write (then remove) a probe file in it, or raise ConfigError
+    naming `option`."""
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(run_dir / ".write_test", b"ok")
+        (run_dir / ".write_test").unlink()
+    except OSError as err:
+        raise cfgmod.ConfigError(f"option {option!r}: cannot write to {str(run_dir)!r} "
+                                 f"({err.strerror}); allowed: a writable directory (a "
+                                 "read-only run can be copied and the copy resumed)") from err
+
+
 def prepare_run_dir(run_dir: Path, cfg: ExperimentConfig, resume: bool) -> None:
-    """Create run_dir and write cfg's config.toml, or (resume) check it against cfg.
+    """Create run_dir and write cfg's config.toml, or (resume) check it against cfg; either
+    way check first that run_dir can be written.
 
     Raises:
       ConfigError: unwritable run dir, a non-empty dir without resume, or a resume whose
@@ -143,17 +167,11 @@ def prepare_run_dir(run_dir: Path, cfg: ExperimentConfig, resume: bool) -> None:
                                for k in d)
             raise cfgmod.ConfigError(f"option 'resume': the config differs from the stored "
                                      f"run's in {', '.join(d)} ({detail}); refusing to resume")
+        check_writable(run_dir, "resume")  # before anything starts, not at its first write
         return
     if run_dir.exists() and any(run_dir.iterdir()):
         raise cfgmod.ConfigError(
             f"option 'run_dir': {str(run_dir)!r} exists and is not empty; allowed: a new or "
             f"empty directory, or resume it with --resume {run_dir}")
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        probe = run_dir / ".write_test"
-        probe.write_text("ok")
-        probe.unlink()
-    except OSError as err:
-        raise cfgmod.ConfigError(f"option 'run_dir': cannot write to {str(run_dir)!r} "
-                                 f"({err.strerror}); allowed: a writable directory") from err
+    check_writable(run_dir)
     atomic_write_bytes(stored, cfgmod.toml_text(cfg).encode())

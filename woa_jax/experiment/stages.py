@@ -20,6 +20,7 @@ uninterrupted one.
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 from collections.abc import Callable
@@ -69,6 +70,8 @@ from woa_jax.experiment.runstore import (
 from woa_jax.experiment.runtime import loadavg, machine_info
 from woa_jax.experiment.training import Engine, Hooks, hparams, train_to_end
 from woa_jax.search import optimize
+
+log = logging.getLogger(__name__)
 
 
 class Experiment:
@@ -147,6 +150,8 @@ class Experiment:
         job = Job(cfg=self.cfg, key=key, values=values, max_batch=self.max_batch,
                   work_dir=self.run_dir / "evals" / eid)
         done = job.work_dir / RESULTS_FILE
+        if done.exists():
+            log.debug("training %s done before, its results reused", eid)
         res = load_npz(done) if done.exists() else self.executor.run(job, self.hooks("search_s"))
         self.progress.add_done(job.n)
         self._last_eval = (eid, values, res)

@@ -4,6 +4,7 @@ backends (`Engine`), and one training run to the end in checkpointed chunks."""
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -27,6 +28,8 @@ from woa_jax.experiment.runstore import (
     load_npz,
     npz_bytes,
 )
+
+log = logging.getLogger(__name__)
 
 
 class Interrupted(Exception):
@@ -213,6 +216,7 @@ def train_to_end(trainer: Any, key: Any, hp: Any, work_dir: Path, cfg: Experimen
     """
     res_file, state_file = work_dir / RESULTS_FILE, work_dir / STATE_FILE
     if res_file.exists() and not keep_state:
+        log.debug("training done before, its results reused: %s", res_file)
         return load_npz(res_file), None
     state = trainer.init(key, hp)
     if state_file.exists():
@@ -232,6 +236,7 @@ def train_to_end(trainer: Any, key: Any, hp: Any, work_dir: Path, cfg: Experimen
         stop = hooks.stop()
         if stop or now - t_last >= cfg.checkpoint_every_s:
             atomic_write_bytes(state_file, serialization.to_bytes(state))
+            log.debug("checkpoint written: %s", state_file)
             hooks.spent(now - t_phase)
             t_phase = t_last = now
         if stop:
