@@ -225,3 +225,78 @@ def test_kill_and_resume_is_bitwise_equal(tmp_path):
         (b / "final" / "actors.msgpack").read_bytes()
     assert not list(b.glob("evals/*/state.msgpack"))
     assert stopped_mid, "the SIGINT landed after the final training had ended"
+
+
+# ---- Ctrl-C during the calibration's and the search's compile, and a second Ctrl-C ----
+
+def _start_logged(args: list[str], tmp: Path) -> tuple[subprocess.Popen, Path, Path]:
+    """The CLI with stdout and stderr in files (read while it runs); no compile cache, so a
+    compile lasts long enough (tens of seconds) for a signal to land in it."""
+    out, err = tmp / "stdout", tmp / "stderr"
+    p = subprocess.Popen([sys.executable, "-m", "woa_jax.run", *args, "--compile-cache", "off"],
+                         stdout=out.open("w"), stderr=err.open("w"), start_new_session=True)
+    return p, out, err
+
+
+def _until(p: subprocess.Popen, path: Path, text: str, timeout: float = 300) -> float:
+    """Wait until `text` is in the file at path (the process still running); the time."""
+    t0 = time.monotonic()
+    while text not in path.read_text():
+        assert p.poll() is None, f"ended before {text!r}: {path.read_text()[-2000:]}"
+        assert time.monotonic() - t0 < timeout, f"no {text!r} in {timeout} s"
+        time.sleep(0.05)
+    return time.monotonic()
+
+
+NOTICE = "Ctrl-C: stopping after the current chunk with a checkpoint"
+
+
+def _last_line(err: Path) -> str:
+    text = err.read_text()
+    assert "Traceback" not in text, text[-3000:]
+    return text.strip().splitlines()[-1]
+
+
+@pytest.mark.slow  # a cold compile (a minute on a 2-core CPU)
+def test_ctrl_c_in_the_calibration_stops_cleanly_with_one_line(tmp_path):
+    d = tmp_path / "run"
+    p, out, err = _start_logged(["--preset", "smoke", "--run-dir", str(d), "--no-progress"],
+                                tmp_path)
+    _until(p, out, "warm-up")  # the budget's last line: the calibration compiles now
+    p.send_signal(signal.SIGINT)
+    t_sig = time.monotonic()
+    seen = _until(p, err, NOTICE, timeout=10)  # at once, though XLA is compiling
+    assert seen - t_sig < 5
+    assert p.wait(timeout=600) == 130
+    last = _last_line(err)
+    assert last.startswith("interrupted: stopped during the calibration"), last
+    assert last.endswith(f"resume with: python -m woa_jax.run --resume {d}")
+    assert "calibration (" not in out.read_text() and not (d / "evals").exists()
+
+
+@pytest.mark.slow  # two cold compiles
+def test_ctrl_c_in_the_search_compile_checkpoints_and_a_second_stops_at_once(tmp_path):
+    d = tmp_path / "run"
+    args = ["--preset", "smoke", "--episodes", "40", "--no-calibrate", "--no-progress"]
+    p, out, err = _start_logged([*args, "--run-dir", str(d)], tmp_path)
+    _until(p, err, "compiling the search training program")
+    p.send_signal(signal.SIGINT)
+    _until(p, err, NOTICE, timeout=10)
+    assert p.wait(timeout=600) == 130
+    last = _last_line(err)
+    assert last.startswith("interrupted: stopped during search; checkpoint in"), last
+    assert list(d.glob("evals/*/state.msgpack"))  # the chunk's checkpoint
+    # resume, and press Ctrl-C twice while the final training compiles: it ends at once
+    (tmp_path / "second").mkdir()
+    p, out, err = _start_logged(["--resume", str(d), "--no-calibrate", "--no-progress"],
+                                tmp_path / "second")
+    _until(p, err, "compiling the search training program")
+    p.send_signal(signal.SIGINT)
+    _until(p, err, NOTICE, timeout=10)
+    p.send_signal(signal.SIGINT)
+    t_sig = time.monotonic()
+    assert p.wait(timeout=30) == 130
+    assert time.monotonic() - t_sig < 10  # not at the end of the compile
+    last = _last_line(err)
+    assert last.startswith("interrupted: stopped at once by a second Ctrl-C"), last
+    assert last.endswith(f"--resume {d}")

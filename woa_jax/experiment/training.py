@@ -240,7 +240,8 @@ def train_to_end(trainer: Any, key: Any, hp: Any, work_dir: Path, cfg: Experimen
             hooks.spent(now - t_phase)
             t_phase = t_last = now
         if stop:
-            raise Interrupted(f"stopped during {what}; checkpoint in {work_dir}")
+            raise Interrupted(f"stopped during {what.removesuffix('_s')}; checkpoint in "
+                              f"{work_dir}")
     results = trainer.results(state)
     if keep_state:
         atomic_write_bytes(state_file, serialization.to_bytes(state))
