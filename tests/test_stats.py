@@ -118,3 +118,32 @@ def test_compare_with_an_empty_group():
     r = stats.compare("a", [np.nan], "b", [1.0, 2.0])
     assert not r["significant"] and r["higher"] is None
     assert "No test was possible" in r["sentence"] and "1 NaN dropped" in r["sentence"]
+
+
+@pytest.mark.parametrize("x, lo, hi", [
+    ([8.91, 7.84, 2.89], 2.89, 8.91),
+    ([9.04, 7.34, 5.79, 4.06, 9.37, 10.88, 10.4, 8.95], 6.594999999999999, 9.628843749999998),
+    ([9.75, 8.96, 6.9, -1.61, 5.16, 7.05, 8.01, 3.15, 10.47, 1.04, 3.02, 7.81], 3.7549375,
+     7.729166666666667),
+])
+def test_scipy_bootstrap_gives_the_intervals_of_the_code_before_it(x, lo, hi):
+    """The values of the hand-written bootstrap (before scipy.stats.bootstrap): the same
+    resamples (rng.integers(0, n, (10000, n)) of seed 0), equal to the last bits."""
+    ci = stats.mean_ci(x)
+    assert ci["lo"] == pytest.approx(lo, rel=1e-12) and ci["hi"] == pytest.approx(hi, rel=1e-12)
+
+
+@pytest.mark.parametrize("a, b, p, u, method", [
+    ([1, 2, 2, 3, 4], [2, 3, 3, 5, 6, 6], 0.12121212121212122, 6.0, "all 462 splits"),
+    ([1.0, 1.0, 2.0], [2.0, 3.0, 3.0, 1.0], 0.4, 2.5, "all 35 splits"),
+    ([3.0], [3.0], 1.0, 0.5, "all 2 splits"),
+    ([3.0], [1.0, 3.0, 5.0], 1.0, 1.5, "all 4 splits"),
+    ([1, 1, 2, 2, 3, 3, 4, 4], [2, 2, 3, 3, 4, 4, 5, 5], 0.14639909928296396, 18.0,
+     "normal approximation"),
+])
+def test_scipy_mann_whitney_gives_the_p_values_of_the_code_before_it(a, b, p, u, method):
+    """Tied samples: the exact p over every split (scipy's PermutationMethod with all
+    permutations; a one-value group enumerated here) as the hand-written enumeration gave."""
+    t = stats.rank_test(a, b)
+    assert t["p_value"] == pytest.approx(p, rel=1e-12) and t["statistic"] == u
+    assert method in t["method"]

@@ -1,22 +1,21 @@
 """Small-sample statistics for comparing two sets of runs: a bootstrap CI of the mean, a
 two-sided Mann-Whitney U test with a common-language effect size, and a plain sentence.
 
-NumPy and SciPy only. The CI is a percentile bootstrap; it under-covers for very few values
-(for n = 3 it is the sample's range, which holds a symmetric population's mean 75 % of the
-time), so read it as a description of the spread, not a guarantee.
+The CI is `scipy.stats.bootstrap`'s percentile interval; it under-covers for very few
+values (for n = 3 it is the sample's range, which holds a symmetric population's mean 75 % of
+the time), so read it as a description of the spread, not a guarantee. The test is
+`scipy.stats.mannwhitneyu`: exact without ties, and with ties exact over every split of the
+pooled values (`scipy.stats.PermutationMethod` with all permutations).
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 from typing import Any
 
 import numpy as np
 from scipy import stats as sst
 
-# Total bootstrap draws (resamples x values) held in memory at once.
-_BLOCK = 2_000_000
 # Largest number of splits of the pooled values enumerated for an exact permutation test with ties.
 _MAX_PARTITIONS = 10_000
 
@@ -41,14 +40,10 @@ def mean_ci(x: Any, *, confidence: float = 0.95, n_resamples: int = 10_000,
     if n == 1:
         return out | {"mean": mean, "lo": mean, "hi": mean,
                       "method": "none: a single value has no interval"}
-    rng = np.random.default_rng(seed)
-    block = max(1, _BLOCK // n)
-    means = np.concatenate([
-        v[rng.integers(0, n, (min(block, n_resamples - i), n))].mean(axis=1)
-        for i in range(0, n_resamples, block)
-    ])
-    tail = (1.0 - confidence) / 2
-    lo, hi = np.quantile(means, [tail, 1.0 - tail])
+    # one batch: the resamples are rng.integers(0, n, (n_resamples, n)), as before scipy
+    res = sst.bootstrap((v,), np.mean, confidence_level=confidence, n_resamples=n_resamples,
+                        method="percentile", rng=np.random.default_rng(seed), vectorized=True)
+    lo, hi = res.confidence_interval
     return out | {"mean": mean, "lo": float(lo), "hi": float(hi),
                   "method": f"percentile bootstrap ({n_resamples} resamples, seed {seed})"}
 
@@ -80,19 +75,12 @@ def n_needed(alpha: float = 0.05) -> int:
     return n
 
 
-def _u(ranks: np.ndarray, n_a: int) -> np.ndarray:
-    """Mann-Whitney U of the first group from its (mid)ranks, over the last axis."""
-    return ranks.sum(axis=-1) - n_a * (n_a + 1) / 2
-
-
-def _permutation_p(a: np.ndarray, b: np.ndarray) -> float:
-    """Exact two-sided p of U, enumerating every split of the pooled values (ties allowed)."""
-    ranks = sst.rankdata(np.concatenate([a, b]))
-    u_obs = _u(ranks[: len(a)], len(a))
-    idx = np.array(list(itertools.combinations(range(len(ranks)), len(a))))
-    u = _u(ranks[idx], len(a))
-    eps = 1e-9 * max(1.0, abs(u_obs))
-    return min(1.0, 2 * min(np.mean(u >= u_obs - eps), np.mean(u <= u_obs + eps)))
+def _one_value_p(a: np.ndarray, b: np.ndarray) -> float:
+    """Exact two-sided p of U when a group holds one value: each pooled value in turn."""
+    one, rest = (a, b) if len(a) == 1 else (b, a)
+    ranks = sst.rankdata(np.concatenate([one, rest]))
+    u = ranks - 1.0  # U of the one-value group, were it each pooled value
+    return min(1.0, 2 * min(np.mean(u >= u[0]), np.mean(u <= u[0])))
 
 
 def rank_test(a: Any, b: Any) -> dict[str, Any]:
@@ -114,8 +102,13 @@ def rank_test(a: Any, b: Any) -> dict[str, Any]:
     if ties and partitions <= _MAX_PARTITIONS:
         # The normal approximation is far off for tiny tied samples (3 vs 3 can reach
         # p < 0.05), so every split is enumerated: exact given the ties.
-        return out | {"statistic": prob_greater(a, b) * len(a) * len(b),
-                      "p_value": _permutation_p(a, b),
+        u = prob_greater(a, b) * len(a) * len(b)
+        if min(len(a), len(b)) == 1:  # scipy's permutation test wants two values a group
+            p = _one_value_p(a, b)
+        else:
+            p = sst.mannwhitneyu(a, b, alternative="two-sided",
+                                 method=sst.PermutationMethod(n_resamples=np.inf)).pvalue
+        return out | {"statistic": u, "p_value": float(min(1.0, p)),
                       "method": f"exact over all {partitions} splits, with ties"}
     res = sst.mannwhitneyu(a, b, alternative="two-sided", method="asymptotic")
     return out | {"statistic": float(res.statistic), "p_value": float(min(1.0, res.pvalue)),
