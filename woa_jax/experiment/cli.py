@@ -58,7 +58,11 @@ resume:
   python -m woa_jax.run --resume RUN_DIR      continues a run killed at any moment from its
   last checkpoint (WOA iteration, training chunk) and ends bitwise equal (CPU) to an
   uninterrupted run; options that change results must match the stored config (the
-  differing keys are named). Ctrl-C stops cleanly after the current chunk, with a checkpoint.
+  differing keys are named). Ctrl-C stops cleanly after the current chunk, with a checkpoint
+  (exit status 130); a second Ctrl-C stops at once.
+
+messages: -q/--quiet shows warnings and errors only; -v adds debug lines. Errors are one
+  line: bad input (exit 2), a full or read-only disk (exit 1).
 
 cluster (Ray, optional: pip install ".[ray]"):
   --executor ray runs each WOA iteration's whales as Ray tasks (chunks of whales, one
