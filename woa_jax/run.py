@@ -4,11 +4,14 @@ before JAX starts its backend)."""
 
 import sys
 
-from woa_jax.experiment.cli import main
-
 
 def console_main() -> int:
     """Run the experiment's command line."""
+    try:
+        from woa_jax.experiment.cli import main
+    except KeyboardInterrupt:  # Ctrl-C while the packages load: nothing started yet
+        print("interrupted: stopped before the run started", file=sys.stderr)
+        return 130
     return main()
 
 
