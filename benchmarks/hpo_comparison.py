@@ -47,11 +47,10 @@ def fitness_key(seed: int, t: int) -> Any:
 
 def final_key(seed: int, n_seeds: int) -> np.ndarray:
     """The pipeline's key of its first final-stage training for this seed (raw uint32[2])."""
-    import jax
-
+    from ddpg_jax.train import key_data
     from woa_jax.experiment.stages import final_keys
 
-    return np.asarray(jax.random.key_data(final_keys(seed, n_seeds)[0]))
+    return np.asarray(key_data(final_keys(seed, n_seeds)[0]))
 
 
 def decode(space, x: np.ndarray) -> dict[str, np.ndarray]:
@@ -97,7 +96,7 @@ def train_lanes(exp, lanes: Lanes, name: str, keep_state: bool):
 
 def search(exp, space, optimizers: list[str], seeds: list[int]) -> dict[tuple, dict]:
     """All (optimizer, seed) searches in lockstep; per run its history and overhead."""
-    from woa_jax.experiment.executors.chunks import whale_keys
+    from ddpg_jax.train import whale_keys
     from woa_jax.optimizers import make_optimizer, score
 
     cfg = exp.cfg

@@ -13,7 +13,7 @@ from ddpg_jax.config import DDPGConfig
 from ddpg_jax.env_api import BatchEnv
 from ddpg_jax.networks import Params, actor_apply
 from ddpg_jax.noise import behaviour_mean
-from ddpg_jax.train import _to_raw_keys
+from ddpg_jax.train import whale_keys
 
 
 @functools.lru_cache(maxsize=32)
@@ -102,7 +102,7 @@ def evaluate(key: jax.Array, benv: BatchEnv, env_params: Any, actor: Params,
     if int(n_episodes) < 1:
         raise ValueError(f"evaluate: n_episodes={n_episodes}; allowed: an integer >= 1")
     n = int(jax.tree_util.tree_leaves(actor)[0].shape[0])
-    keys = _to_raw_keys(key, n)
+    keys = whale_keys(key, n)
     eps = jnp.broadcast_to(jnp.asarray(0.0 if explore_eps is None else explore_eps,
                                        jnp.float32), (n,))
     run = _make_eval(benv, config, int(n_episodes), max_total_steps, explore_eps is not None)

@@ -77,11 +77,28 @@ def _stats_init(n_record: int) -> Stats:
                  jnp.bool_(False), jnp.bool_(False))
 
 
-def _to_raw_keys(key: jax.Array, n: int) -> jax.Array:
-    """One key -> split into n whale keys; n keys -> as is. Returns raw uint32 [n, 2]."""
+def key_data(key: Any) -> jax.Array:
+    """A PRNG key or keys in one form: raw uint32 bits ([..., 2] for threefry).
+
+    Typed keys (`jax.random.key`) give their `key_data`; raw keys (`jax.random.PRNGKey`, or
+    NumPy uint32 arrays of them) are returned as a JAX array, unchanged. The one
+    normalisation of keys in the project: the trainer, the evaluation, the run store's
+    training ids and the executors all use it.
+    """
     key = jnp.asarray(key) if not isinstance(key, jax.Array) else key
     if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
         key = jax.random.key_data(key)
+    return key
+
+
+def whale_keys(key: Any, n: int) -> jax.Array:
+    """The n per-whale raw keys (uint32 [n, 2]) of a population: one key is split into n,
+    a batch of n keys (typed or raw) is taken as is.
+
+    Raises:
+        ValueError: neither one key nor n of them.
+    """
+    key = key_data(key)
     if key.ndim == 1:
         return jax.random.split(key, n)
     if key.ndim == 2 and key.shape[0] == n:
@@ -289,7 +306,7 @@ class Trainer:
     def _prep(self, key: jax.Array, hp: HParams) -> tuple[jax.Array, HParams]:
         hp = HParams.create(hp.actor_lr, hp.critic_lr, hp.gamma, hp.tau, hp.batch_size)
         check_hparams(hp, self.config)
-        return _to_raw_keys(key, hp.n), hp
+        return whale_keys(key, hp.n), hp
 
     def init(self, key: jax.Array, hp: HParams) -> TrainState:
         """Fresh population state (Algorithm 3, lines 6-9) for one key or N whale keys."""

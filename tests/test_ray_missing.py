@@ -71,15 +71,9 @@ def test_chunk_slices_cover_every_whale_once():
         K.chunk_slices(4, 0)
 
 
-def test_whale_keys_are_the_trainers_keys():
-    import jax
-    import numpy as np
+def test_the_ray_executor_sends_the_trainers_whale_keys():
+    """The executors split a job's key with the trainer's own `whale_keys` (one helper)."""
+    from ddpg_jax import train
+    from woa_jax.experiment.executors import ray_executor
 
-    from ddpg_jax.train import _to_raw_keys
-
-    key = jax.random.fold_in(jax.random.key(3), 7)
-    k = K.whale_keys(key, 5)
-    assert k.shape == (5, 2) and k.dtype == np.uint32
-    np.testing.assert_array_equal(k, np.asarray(_to_raw_keys(key, 5)))
-    np.testing.assert_array_equal(K.whale_keys(k, 5), k)  # a batch is kept as is
-    assert len({tuple(r) for r in k.tolist()}) == 5
+    assert ray_executor.whale_keys is train.whale_keys

@@ -13,7 +13,7 @@ from ddpg_jax import HParams
 from ddpg_jax.env_api import vmap_env
 from ddpg_jax.networks import actor_apply
 from ddpg_jax.probe_envs import BanditEnv
-from ddpg_jax.train import _to_raw_keys
+from ddpg_jax.train import whale_keys
 from woa_jax import experiment
 from woa_jax.experiment import config as C
 
@@ -39,7 +39,7 @@ def test_validation_runs_the_converged_behaviour_policy(noise, explore_steps, ep
     val = eng.evaluate(key, tr, st)
     # episode 0 of agent i: the obs drawn by the evaluation's reset, the behaviour's mean
     mu = np.array(tr.config.ou_mu) if noise == "torcs" else np.zeros(3)
-    for i, k in enumerate(_to_raw_keys(key, 2)):
+    for i, k in enumerate(whale_keys(key, 2)):
         obs0, _ = ENV.reset(jax.random.split(k)[0], None)
         actor = jax.tree.map(lambda x, i=i: x[i], st.learner.actor)
         a = jnp.clip(actor_apply(actor, obs0, tr.config) + eps_end * mu,

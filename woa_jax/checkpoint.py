@@ -3,14 +3,16 @@
 Layout of a run directory:
 - `woa_settings.json`: the run's settings (written once; a resume must match it exactly);
 - `woa_checkpoint.msgpack`: `{"state": WOAState as a state dict, "history": {...}}` after the
-  last completed iteration, rewritten every iteration as temp file + fsync + `os.replace`,
-  so a kill at any moment leaves either the previous or the new checkpoint, never a torn one.
+  last completed iteration, rewritten every iteration with `atomic_write_bytes` (temp file,
+  fsync, `os.replace`, fsync of the folder), so a kill at any moment leaves either the
+  previous or the new checkpoint, never a torn one.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -21,15 +23,42 @@ SETTINGS_FILE = "woa_settings.json"
 CHECKPOINT_FILE = "woa_checkpoint.msgpack"
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write `data` to `path` atomically (temp file in the same folder, fsync, os.replace)."""
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write `data` to `path` atomically: a reader sees the old file or the new one, never a
+    torn one, and after a power cut the rename is on disk too.
+
+    A temp file in the same folder (made with `mkstemp`, mode 0644 so that shared run
+    directories stay readable), written, flushed and fsynced, then `os.replace`d over `path`,
+    then the folder fsynced (the rename itself is durable). Missing parent folders are made.
+    If anything fails before the rename (a full disk, an interrupt), the temp file is removed
+    and the old `path` is left as it was; the error propagates.
+    """
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.fchmod(fd, 0o644)  # mkstemp makes 0600
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    _fsync_dir(path.parent)
+
+
+def _fsync_dir(folder: Path) -> None:
+    """fsync a folder, so that a rename into it survives a crash (POSIX; a no-op elsewhere)."""
+    if os.name != "posix":
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def settings_diff(saved: dict, current: dict) -> list[str]:

@@ -1,5 +1,6 @@
-"""The run directory: its file names, atomic writes (temp file, fsync, rename), npz and
-JSON I/O, training ids, and creating or checking a run dir.
+"""The run directory: its file names, atomic writes (the library's
+`woa_jax.checkpoint.atomic_write_bytes`: temp file, fsync, rename, fsync of the folder), npz
+and JSON I/O, training ids, and creating or checking a run dir.
 
 A reader never sees a half-written file, so a run killed at any moment (SIGKILL) leaves
 either the old or the new version of each file.
@@ -11,15 +12,15 @@ import hashlib
 import io
 import json
 import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-import jax
 import numpy as np
 
 from ddpg_jax.config import HP_NAMES
+from ddpg_jax.train import key_data
+from woa_jax.checkpoint import atomic_write_bytes
 from woa_jax.experiment import config as cfgmod
 from woa_jax.experiment.config import ExperimentConfig
 
@@ -31,24 +32,6 @@ RESULT_FILE = "result.json"
 TIMING_FILE = "timing.json"
 RESULTS_FILE = "results.npz"  # in a training's work dir: the training is done
 STATE_FILE = "state.msgpack"  # in a training's work dir: its last checkpoint
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write `data` to `path` atomically (same-directory temp file + os.replace)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.fchmod(fd, 0o644)  # mkstemp makes 0600; run dirs are meant to be shared and read
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _default(o: Any) -> Any:
@@ -90,11 +73,8 @@ def load_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
 
 def key_bytes(key: Any) -> bytes:
-    """The raw bits of a PRNG key (typed or raw uint32)."""
-    k = jax.numpy.asarray(key) if not isinstance(key, jax.Array) else key
-    if jax.numpy.issubdtype(k.dtype, jax.dtypes.prng_key):
-        k = jax.random.key_data(k)
-    return np.asarray(k).tobytes()
+    """The raw bits of a PRNG key (typed or raw uint32; `ddpg_jax.train.key_data`)."""
+    return np.asarray(key_data(key)).tobytes()
 
 
 def eval_id(key: Any, values: dict[str, np.ndarray]) -> str:

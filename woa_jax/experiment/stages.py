@@ -33,6 +33,7 @@ from flax import serialization
 import torcs_bridge
 from ddpg_jax.checkpoint import agent_from_state, agent_to_bytes
 from ddpg_jax.config import HP_NAMES, REFERENCE_HP
+from ddpg_jax.train import key_data
 from woa_jax import checkpoint as woa_checkpoint
 from woa_jax.experiment import config as cfgmod
 from woa_jax.experiment.backends import car_options, track_lengths
@@ -205,7 +206,7 @@ class Experiment:
                                 np.int32 if n == "batch_size" else np.float32)
                   for n in HP_NAMES}
         seed_keys = final_keys(self.cfg.seed, s)
-        keys = jax.random.key_data(jax.numpy.concatenate([seed_keys, seed_keys]))
+        keys = key_data(jax.numpy.concatenate([seed_keys, seed_keys]))
         # a population of the search's size reuses its compiled trainer (same padded batch)
         max_batch = (self.max_batch if 2 * s == self.cfg.n_whales
                      else int(max(values["batch_size"])))

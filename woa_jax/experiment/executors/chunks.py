@@ -7,26 +7,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from woa_jax.experiment.executors.base import ExecutorError
-
-
-def whale_keys(key: Any, n: int) -> np.ndarray:
-    """The n per-whale raw keys (uint32 [n, 2]) that `ddpg_jax`'s trainer derives from `key`.
-
-    One key is split into n (as `Trainer.init` does); a batch of n keys is returned as is.
-    """
-    k = jnp.asarray(key) if not isinstance(key, jax.Array) else key
-    if jnp.issubdtype(k.dtype, jax.dtypes.prng_key):
-        k = jax.random.key_data(k)
-    if k.ndim == 1:
-        k = jax.random.split(k, n)
-    if k.shape != (n, 2):
-        raise ValueError(f"key: expected one PRNG key or {n} raw keys; got shape {k.shape}")
-    return np.asarray(k)
 
 
 def chunk_slices(n: int, chunk_size: int) -> list[slice]:

@@ -34,6 +34,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from ddpg_jax.train import whale_keys
 from woa_jax.experiment import config as cfgmod
 from woa_jax.experiment.backends import check_backend
 from woa_jax.experiment.executors.base import ExecutorError, Job
@@ -44,7 +45,6 @@ from woa_jax.experiment.executors.chunks import (
     chunk_slices,
     merge_results,
     take,
-    whale_keys,
 )
 from woa_jax.experiment.runstore import RESULTS_FILE, load_npz, save_npz
 from woa_jax.experiment.runtime import enable_compile_cache
@@ -84,7 +84,7 @@ def train_chunk(cfg_dict: dict[str, Any], keys: np.ndarray, values: dict[str, np
 
     Args:
       cfg_dict: the experiment config (`ExperimentConfig.to_dict()`).
-      keys: the chunk's per-whale raw keys, uint32 [n, 2] (from `whale_keys`).
+      keys: the chunk's per-whale raw keys, uint32 [n, 2] (`ddpg_jax.train.whale_keys`).
       values: the chunk's hyperparameters, arrays [n] by search-space name.
       max_batch: the padded minibatch of the search (fixes the compiled program).
       name: the task's name (its whales), for the tracker and the pid file.
@@ -266,7 +266,7 @@ class RayExecutor:
                 "depends on how many whales share a vmapped batch; training amplifies the "
                 f"rounding); --ray-chunk-size {fix} is bitwise local; keep the chunk size on "
                 "--resume")
-        keys = whale_keys(job.key, n)
+        keys = np.asarray(whale_keys(job.key, n))
         cfg_dict = job.cfg.to_dict()
         parts: dict[int, dict[str, np.ndarray]] = {}
         pending: dict[Any, int] = {}
