@@ -55,19 +55,20 @@ def read_json(path: str | os.PathLike) -> Any:
 
 
 def npz_bytes(d: dict[str, Any]) -> bytes:
-    """A dict of arrays as .npz bytes."""
+    """A dict of arrays as .npz bytes (uncompressed, no pickles; `save_npz` writes them)."""
     buf = io.BytesIO()
     np.savez(buf, **{k: np.asarray(v) for k, v in d.items()})
     return buf.getvalue()
 
 
 def save_npz(path: str | os.PathLike, d: dict[str, Any]) -> None:
-    """Write a dict of arrays as .npz atomically."""
+    """Write a dict of arrays as .npz atomically: the experiment's one npz writer (a
+    training's results, the ray executor's chunks); `load_npz` reads them back."""
     atomic_write_bytes(path, npz_bytes(d))
 
 
 def load_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read a dict of arrays from .npz."""
+    """Read a dict of arrays from .npz (no pickles), fully into memory (the file is closed)."""
     with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
 

@@ -25,7 +25,7 @@ from woa_jax.experiment.runstore import (
     STATE_FILE,
     atomic_write_bytes,
     load_npz,
-    npz_bytes,
+    save_npz,
 )
 
 
@@ -239,7 +239,7 @@ def train_to_end(trainer: Any, key: Any, hp: Any, work_dir: Path, cfg: Experimen
     results = trainer.results(state)
     if keep_state:
         atomic_write_bytes(state_file, serialization.to_bytes(state))
-    atomic_write_bytes(res_file, npz_bytes(results))
+    save_npz(res_file, results)
     if not keep_state and state_file.exists():
         state_file.unlink()
     hooks.spent(time.monotonic() - t_phase)
