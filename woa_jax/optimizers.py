@@ -19,13 +19,20 @@ Paired seeds: for a given seed every optimiser's iteration 0 is WOA's initial po
 the same seed share iteration 0 and the fitness keys of `optimize`, and differ only by how
 they search. NaN and inf fitness count as the worst value for every optimiser.
 
+Choosing one: `optimize(..., optimizer=...)` and `make_optimizer` take a name from
+`OPTIMIZERS` (the registry `REGISTRY`, looked up in one place, `lookup`) or a class that
+follows `BoxOptimizer` (a `name`, the constructor `(n_dims, n_whales, n_iterations, seed,
+maximize)`, `ask` and `tell`). `optimize` runs `WOA` as JAX code (whole-run scan,
+checkpointed state); every other optimiser in a host ask/tell loop that resumes by
+replaying its saved iterations, its leader kept by `woa.update_leader` like WOA's.
+
 evosax and Optuna are optional (``pip install ".[hpo]"``), imported only when chosen.
 """
 
 from __future__ import annotations
 
 import functools
-from typing import Protocol
+from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -33,12 +40,15 @@ import numpy as np
 
 from woa_jax import woa
 
-OPTIMIZERS = ("woa", "random", "pso", "tpe", "cma_es")
 HPO_INSTALL = 'pip install ".[hpo]"'
 
 
 class BoxOptimizer(Protocol):
-    """N points of the unit box per iteration; told their fitness in the caller's sign."""
+    """N points of the unit box per iteration; told their fitness in the caller's sign.
+
+    Made as `cls(n_dims, n_whales, n_iterations, seed, maximize)`; `name` is what run
+    directories record (a resume must name the same).
+    """
 
     name: str
 
@@ -236,18 +246,43 @@ def _import(module: str, attr: str | None = None):
     return getattr(mod, attr) if attr else mod
 
 
-def make_optimizer(name: str, *, n_dims: int, n_whales: int, n_iterations: int, seed: int,
-                   maximize: bool = True, variant: str = "reference") -> BoxOptimizer:
-    """The optimiser `name` (one of OPTIMIZERS) over the unit box [0, 1]^n_dims.
+REGISTRY: dict[str, type] = {c.name: c for c in (WOA, RandomSearch, PSO, TPE, CMAES)}
+OPTIMIZERS = tuple(REGISTRY)  # ("woa", "random", "pso", "tpe", "cma_es")
+
+
+def lookup(optimizer: str | type) -> type:
+    """The optimiser class of `optimizer`: a name in `OPTIMIZERS`, or a `BoxOptimizer` class.
+
+    Raises:
+        ValueError: an unknown name, a class without `name`, `ask` and `tell`, or one whose
+            name is a registered optimiser's (the message names the parameter `optimizer`
+            and lists the allowed names).
+    """
+    if isinstance(optimizer, str):
+        if optimizer in REGISTRY:
+            return REGISTRY[optimizer]
+    elif (isinstance(optimizer, type) and isinstance(getattr(optimizer, "name", None), str)
+          and callable(getattr(optimizer, "ask", None))
+          and callable(getattr(optimizer, "tell", None))
+          and REGISTRY.get(optimizer.name, optimizer) is optimizer):  # no borrowed names
+        return optimizer
+    raise ValueError(f"optimizer must be one of {list(OPTIMIZERS)} or a BoxOptimizer class "
+                     f"(with name, ask and tell), got {optimizer!r}")
+
+
+def make_optimizer(name: str | type, *, n_dims: int, n_whales: int, n_iterations: int,
+                   seed: int, maximize: bool = True, variant: str = "reference"
+                   ) -> BoxOptimizer:
+    """The optimiser `name` (one of OPTIMIZERS, or a BoxOptimizer class) over [0, 1]^n_dims.
+
+    `variant` is WOA's (see `woa_jax.woa`); the other optimisers have none.
 
     Raises:
         ValueError: an unknown name (the message lists the allowed ones).
         ImportError: evosax or Optuna missing for pso, cma_es or tpe (the message says how
             to install).
     """
-    if name not in OPTIMIZERS:
-        raise ValueError(f"optimizer must be one of {list(OPTIMIZERS)}, got {name!r}")
-    if name == "woa":
+    cls: Any = lookup(name)
+    if cls is WOA:
         return WOA(n_dims, n_whales, n_iterations, seed, maximize, variant)
-    cls = {"random": RandomSearch, "pso": PSO, "tpe": TPE, "cma_es": CMAES}[name]
     return cls(n_dims, n_whales, n_iterations, seed, maximize)

@@ -43,8 +43,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization, struct
 
-from woa_jax import checkpoint, woa
-from woa_jax.optimizers import OPTIMIZERS, iteration_keys, make_optimizer, score, seed_keys
+from woa_jax import checkpoint, optimizers, woa
+from woa_jax.optimizers import iteration_keys, score, seed_keys
 from woa_jax.space import Integer, SearchSpace
 
 BACKENDS = ("auto", "jax", "host")
@@ -339,7 +339,7 @@ def optimize(
     fitness_with_key: bool = False,
     run_dir: str | Path | None = None,
     on_iteration: Callable | None = None,
-    optimizer: str = "woa",
+    optimizer: str | type = "woa",
     encoding: str = "unit",
 ) -> Result:
     """Run the Whale Optimization Algorithm (or a baseline) over `space`; the best point.
@@ -377,10 +377,12 @@ def optimize(
             evaluation and tell, before its checkpoint is written (so after a kill it may be
             called again for the same t on resume: write idempotently).
         optimizer: "woa" (default) or a baseline with the same budget (N points per
-            iteration, T iterations): "random", "pso" (evosax), "tpe" (Optuna), "cma_es"
-            (evosax); see
-            `woa_jax.optimizers`. The baselines run on the host path (`backend` "auto" or
-            "host") and resume by replaying their saved iterations.
+            iteration, T iterations): a name in `woa_jax.optimizers.OPTIMIZERS` ("random",
+            "pso" (evosax), "tpe" (Optuna), "cma_es" (evosax)) or a class that follows
+            `woa_jax.optimizers.BoxOptimizer`; see `woa_jax.optimizers`. The baselines run
+            on the host path (`backend` "auto" or "host"), resume by replaying their saved
+            iterations, and their leader is kept by the same rule as WOA's
+            (`woa.update_leader`: the best score so far, strict improvement).
         encoding: where WOA's box lies. "unit" (default): [0, 1]^D, so the origin that
             WOA's moves pull towards (|C X* - X|, Eq. 1-2, 7-8) is the lower corner of
             `space`; "centred": [-1, 1]^D, the origin at the centre of `space` (the same
@@ -398,25 +400,26 @@ def optimize(
         raise ValueError(f"space must be a SearchSpace, got {type(space).__name__}")
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
-    if optimizer not in OPTIMIZERS:
-        raise ValueError(f"optimizer must be one of {list(OPTIMIZERS)}, got {optimizer!r}")
-    if optimizer != "woa" and backend == "jax":
-        raise ValueError(f"optimizer {optimizer!r} runs on the host: backend must be 'host' "
+    opt_cls = optimizers.lookup(optimizer)
+    name = opt_cls.name
+    is_woa = opt_cls is optimizers.WOA  # WOA runs as JAX code; any other on the host loop
+    if not is_woa and backend == "jax":
+        raise ValueError(f"optimizer {name!r} runs on the host: backend must be 'host' "
                          "or 'auto', got 'jax'")
     if not isinstance(seed, int | np.integer) or isinstance(seed, bool):
         raise ValueError(f"seed must be an integer, got {seed!r}")
     if encoding not in ENCODINGS:
         raise ValueError(f"encoding must be one of {list(ENCODINGS)}, got {encoding!r}")
-    if optimizer != "woa" and encoding != "unit":
-        raise ValueError(f"encoding {encoding!r} is a WOA option: optimizer {optimizer!r} needs "
+    if not is_woa and encoding != "unit":
+        raise ValueError(f"encoding {encoding!r} is a WOA option: optimizer {name!r} needs "
                          "encoding 'unit'")
     entry = _compiled(fitness_fn, space, n_whales, n_iterations, variant, maximize,
                       fitness_with_key, encoding)
     params = entry.params
     settings = _settings(space, n_whales, n_iterations, int(seed), maximize, variant,
-                         fitness_with_key, optimizer, encoding)
-    if optimizer != "woa":
-        return _optimize_other(optimizer, fitness_fn, space, params, settings, int(seed),
+                         fitness_with_key, name, encoding)
+    if not is_woa:
+        return _optimize_other(opt_cls, fitness_fn, space, params, settings, int(seed),
                                fitness_with_key, run_dir, on_iteration)
     if backend == "auto":
         if entry.traces is None:
@@ -478,12 +481,19 @@ def _loop(fitness_fn, step, space, params, state, loop_key, backend, with_key,
     return out
 
 
-def _optimize_other(name, fitness_fn, space, params, settings, seed, with_key, run_dir,
+_update_leader = jax.jit(woa.update_leader)
+
+
+def _optimize_other(opt_cls, fitness_fn, space, params, settings, seed, with_key, run_dir,
                     on_iteration) -> Result:
-    """A baseline's host loop; on resume its saved iterations are replayed, not evaluated."""
-    n, t_max = params.n_whales, params.n_iterations
-    opt = make_optimizer(name, n_dims=space.n_dims, n_whales=n, n_iterations=t_max, seed=seed,
-                         maximize=params.maximize)
+    """A baseline's host loop; on resume its saved iterations are replayed, not evaluated.
+
+    The leader (best so far) is `woa.update_leader` over each iteration's scores, the rule
+    of WOA's `tell`, starting from WOA's "no leader yet" (the box centre, score +inf).
+    """
+    name, n, t_max = opt_cls.name, params.n_whales, params.n_iterations
+    opt = optimizers.make_optimizer(opt_cls, n_dims=space.n_dims, n_whales=n,
+                                    n_iterations=t_max, seed=seed, maximize=params.maximize)
     saved = None
     if run_dir is not None:
         checkpoint.check_or_write_settings(Path(run_dir), settings)
@@ -491,8 +501,7 @@ def _optimize_other(name, fitness_fn, space, params, settings, seed, with_key, r
     done = saved["history"]["fitness"].shape[0] if saved else 0
     loop_key = seed_keys(seed)[1]
     rec = _Recorder()
-    leader_pos = np.full(space.n_dims, 0.5, np.float32)
-    leader_score = np.float32(np.inf)
+    leader = (jnp.full(space.n_dims, 0.5, jnp.float32), jnp.asarray(jnp.inf, jnp.float32))
     for t in range(t_max):
         x = np.asarray(opt.ask(t), np.float32)
         if t < done:
@@ -507,10 +516,8 @@ def _optimize_other(name, fitness_fn, space, params, settings, seed, with_key, r
             f = fitness_fn(fit_key, values) if with_key else fitness_fn(values)
             f = np.asarray(_check_fitness(f, n))
         opt.tell(t, x, f)
-        s = score(f, params.maximize)
-        if s.min() < leader_score:  # the best ever, strict improvement (as WOA's leader)
-            leader_pos, leader_score = x[int(np.argmin(s))].copy(), s.min()
-        rec.add(Trace(x, f, leader_pos, leader_score))
+        leader = _update_leader(*leader, x, score(f, params.maximize))
+        rec.add(Trace(x, f, *leader))
         if t >= done:
             if on_iteration is not None:
                 on_iteration(t, values, f, None)

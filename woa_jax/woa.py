@@ -276,13 +276,35 @@ def tell(
     """
     del key
     scores = to_score(fitness, params.maximize, state.scores.dtype)
-    best = jnp.argmin(scores)
-    better = scores[best] < state.leader_score
+    leader_position, leader_score = update_leader(state.leader_position, state.leader_score,
+                                                  x, scores)
     return state.replace(
         positions=x,
         scores=scores,
-        leader_position=jnp.where(better, x[best], state.leader_position),
-        leader_score=jnp.where(better, scores[best], state.leader_score),
+        leader_position=leader_position,
+        leader_score=leader_score,
         iteration=state.iteration + 1,
         n_evaluations=state.n_evaluations + x.shape[0],
     )
+
+
+def update_leader(leader_position: jax.Array, leader_score: jax.Array, x: jax.Array,
+                  scores: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The best-so-far (leader, X*) after one evaluated population: the rule, defined once.
+
+    The best of `scores` (minimised, from `to_score`; the first of equal ones) replaces the
+    leader only if strictly better, so +inf (NaN or inf fitness) never becomes the leader,
+    and a tie keeps the older one. `tell` uses it for WOA, `woa_jax.search.optimize` for
+    every baseline's history.
+
+    Args:
+        leader_position: f32[D] the leader so far; leader_score: f32[] its score (+inf: none).
+        x: f32[N, D] the evaluated positions; scores: f32[N] their scores.
+
+    Returns:
+        (leader position f32[D], leader score f32[]).
+    """
+    best = jnp.argmin(scores)
+    better = scores[best] < leader_score
+    return (jnp.where(better, x[best], leader_position),
+            jnp.where(better, scores[best], leader_score))
