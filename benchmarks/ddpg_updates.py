@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ddpg_jax import DDPGConfig, HParams
+from ddpg_jax import REFERENCE_HP, DDPGConfig, HParams
 from ddpg_jax.learner import Learner, ddpg_update, learner_init
 from ddpg_jax.losses import actor_loss, batch_mask, critic_loss, td_target
 from ddpg_jax.replay import Batch
@@ -76,9 +76,11 @@ def sgd_update(learner, batch, gamma, tau, batch_size, config):
     w = batch_mask(batch.reward.shape[0], batch_size)
     y = td_target(learner.target_actor, learner.target_critic, batch, gamma, config)
     c_loss, c_grad = jax.value_and_grad(critic_loss)(learner.critic, batch, y, w)
-    critic = jax.tree_util.tree_map(lambda p, g: p - 1e-3 * g, learner.critic, c_grad)
+    critic = jax.tree_util.tree_map(lambda p, g: p - REFERENCE_HP["critic_lr"] * g,
+                                    learner.critic, c_grad)
     a_loss, a_grad = jax.value_and_grad(actor_loss)(learner.actor, critic, batch, w, config)
-    actor = jax.tree_util.tree_map(lambda p, g: p - 1e-4 * g, learner.actor, a_grad)
+    actor = jax.tree_util.tree_map(lambda p, g: p - REFERENCE_HP["actor_lr"] * g,
+                                   learner.actor, a_grad)
     return learner.replace(actor=actor, critic=critic), c_loss, a_loss
 
 
@@ -236,13 +238,14 @@ def make_torch(n: int, k: int):
         ta, tc = Actor(), Critic()
         ta.load_state_dict(actor.state_dict())
         tc.load_state_dict(critic.state_dict())
-        agents.append((actor, critic, ta, tc, torch.optim.Adam(actor.parameters(), lr=1e-4),
-                       torch.optim.Adam(critic.parameters(), lr=1e-3)))
+        agents.append((actor, critic, ta, tc, torch.optim.Adam(actor.parameters(),
+                                                        lr=REFERENCE_HP["actor_lr"]),
+                       torch.optim.Adam(critic.parameters(), lr=REFERENCE_HP["critic_lr"])))
     g = torch.Generator().manual_seed(1)
     batches = [[(torch.randn(BATCH, OBS, generator=g), torch.rand(BATCH, ACT, generator=g),
                  torch.randn(BATCH, generator=g), torch.randn(BATCH, OBS, generator=g),
                  torch.zeros(BATCH)) for _ in range(n)] for _ in range(k)]
-    gamma, tau = 0.99, 1e-3
+    gamma, tau = REFERENCE_HP["gamma"], REFERENCE_HP["tau"]
 
     def one(agent, batch):
         actor, critic, ta, tc, aopt, copt = agent

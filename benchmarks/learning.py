@@ -585,8 +585,10 @@ def sb3_peer(steps: int, seeds: list[int], args: argparse.Namespace) -> list[dic
     for s in seeds:
         env = gymnasium.make("SimTrack-Aalborg-v0", max_steps=10_000)
         noise = OrnsteinUhlenbeckActionNoise(np.zeros(3), 0.2 * np.ones(3))
-        model = DDPG("MlpPolicy", env, learning_rate=1e-4, gamma=0.99, tau=1e-3,
-                     batch_size=64, buffer_size=100_000, learning_starts=1_000,
+        model = DDPG("MlpPolicy", env, learning_rate=REFERENCE_HP["actor_lr"],
+                     gamma=REFERENCE_HP["gamma"], tau=REFERENCE_HP["tau"],
+                     batch_size=REFERENCE_HP["batch_size"], buffer_size=100_000,
+                     learning_starts=1_000,
                      action_noise=noise, seed=s, verbose=0, device="cpu",
                      policy_kwargs=dict(net_arch=dict(pi=list(actor_w), qf=list(critic_w))))
         t0 = time.perf_counter()

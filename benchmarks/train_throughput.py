@@ -98,16 +98,18 @@ def update_flops(w: dict, b: int) -> float:
     import jax.numpy as jnp
 
     import ddpg_jax
+    from ddpg_jax.config import REFERENCE_HP as REF
     from ddpg_jax.learner import ddpg_update, learner_init
     from ddpg_jax.replay import Batch
     from sim_track.obs import OBS_DIM
 
     cfg = ddpg_jax.DDPGConfig(actor_hidden=w["actor"], critic_hidden=w["critic"],
                               max_batch_size=b)
-    lrn = learner_init(jax.random.key(0), OBS_DIM, 1e-4, 1e-3, cfg)
+    lrn = learner_init(jax.random.key(0), OBS_DIM, REF["actor_lr"], REF["critic_lr"], cfg)
     z = lambda *s: jnp.zeros((b, *s), jnp.float32)  # noqa: E731
     batch = Batch(z(OBS_DIM), z(cfg.action_dim), z(), z(OBS_DIM), z())
-    lowered = jax.jit(ddpg_update, static_argnums=5).lower(lrn, batch, 0.99, 1e-3, b, cfg)
+    lowered = jax.jit(ddpg_update, static_argnums=5).lower(lrn, batch, REF["gamma"],
+                                                          REF["tau"], b, cfg)
     cost = lowered.compile().cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
     return float(cost["flops"])

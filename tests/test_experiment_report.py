@@ -188,7 +188,7 @@ def test_driving_section_on_the_training_track(result):
 def test_bound_share_of_the_search_in_report(result, tmp_path):
     """Constructed records: 2 of 4 gammas at the lower bound, 1 batch size at the upper."""
     space = search_space("wide")
-    hps = [{"actor_lr": 1e-4, "critic_lr": 1e-3, "gamma": g, "tau": 1e-3, "batch_size": b}
+    hps = [{**REFERENCE_HP, "gamma": g, "batch_size": b}
            for g, b in ((0.9, 64), (0.9005, 64), (0.95, 512), (0.99, 100))]
     recs = [_record(0, w, hp, float(w)) for w, hp in enumerate(hps)]
     share = records.search_summary(None, recs, space)["bound_share"]
