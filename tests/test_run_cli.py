@@ -363,7 +363,7 @@ def test_a_full_disk_mid_run_is_one_line_and_the_run_resumes(probe_cli, tmp_path
 
     def fsync(fd):
         calls.append(fd)
-        if len(calls) > 3:  # config.toml, the probe and a few writes pass; then the disk is full
+        if len(calls) > 6:  # config.toml, the probe and a few writes (file and folder) pass
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real(fd)
 
@@ -377,6 +377,26 @@ def test_a_full_disk_mid_run_is_one_line_and_the_run_resumes(probe_cli, tmp_path
     assert f"resume with: python -m woa_jax.run --resume {d}" in err
     rc, out, err = probe_cli(["--resume", str(d)], capsys)  # space again: it resumes
     assert rc == 0 and "best whale: fitness 24" in out, err
+
+
+def test_a_full_disk_while_the_run_dir_is_made_is_one_line(probe_cli, tmp_path, capsys,
+                                                           monkeypatch):
+    import errno
+    import os
+
+    real = os.fsync
+
+    def fsync(fd):  # the disk fills up at config.toml (its temp file), after the probe
+        if ".config.toml." in os.readlink(f"/proc/self/fd/{fd}"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(fd)
+
+    d = tmp_path / "run"
+    monkeypatch.setattr(os, "fsync", fsync)
+    rc, _, err = probe_cli(["--quiet", "--run-dir", str(d)], capsys)
+    monkeypatch.undo()
+    assert rc == 1 and err.count("\n") == 1, err
+    assert err.startswith(f"error: cannot write the run dir {d}: No space left on device"), err
 
 
 @pytest.mark.parametrize("resume", [False, True])

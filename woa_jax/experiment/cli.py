@@ -320,6 +320,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace, argv: list[str], stopper: SigintStop) -> int:
+    exp = None
     try:
         cfg, resume = config_from_args(args)
         preflight(cfg)
@@ -339,6 +340,10 @@ def _main(args: argparse.Namespace, argv: list[str], stopper: SigintStop) -> int
     except ConfigError as err:
         print(f"error: {as_given(err, args)}", file=sys.stderr)
         return 2
+    except OSError as err:  # a full disk while the run dir is made
+        if exp is None:
+            raise
+        return _disk_error(err, exp.run_dir)
     stopper.exp = exp
     resume_hint = f"resume with: python -m woa_jax.run --resume {exp.run_dir}"
     try:
@@ -361,12 +366,7 @@ def _main(args: argparse.Namespace, argv: list[str], stopper: SigintStop) -> int
         print(f"interrupted: {err}; {resume_hint}", file=sys.stderr)
         return 130
     except OSError as err:
-        if err.errno not in DISK_ERRNOS:
-            raise
-        where = f" ({err.filename})" if err.filename else ""
-        print(f"error: cannot write the run dir {exp.run_dir}: {err.strerror}{where}; "
-              f"make room (or make it writable) and {resume_hint}", file=sys.stderr)
-        return 1
+        return _disk_error(err, exp.run_dir)
     s = result["search"]
     best = ", ".join(f"{k}={v:.4g}" for k, v in s["best_values"].items())
     log.info(f"best whale: fitness {s['best_fitness']:.4g}; {best}")
@@ -375,6 +375,17 @@ def _main(args: argparse.Namespace, argv: list[str], stopper: SigintStop) -> int
         log.warning(f"warning: {s['warning']}")
     log.info(f"report: {exp.run_dir / 'report.md'}")
     return 0
+
+
+def _disk_error(err: OSError, run_dir: Path) -> int:
+    """One line for a full or read-only disk (exit status 1); any other OSError propagates."""
+    if err.errno not in DISK_ERRNOS:
+        raise err
+    where = f" ({err.filename})" if err.filename else ""
+    print(f"error: cannot write the run dir {run_dir}: {err.strerror}{where}; make room (or "
+          f"make it writable) and resume with: python -m woa_jax.run --resume {run_dir}",
+          file=sys.stderr)
+    return 1
 
 
 def _abort(text: str, exp: Experiment | None = None) -> None:
