@@ -18,7 +18,8 @@ here: the matmul roofline on N in-process devices at once is about one device's 
 Figures: whale env-steps/s (median over rounds), the new/old ratio, useful GFLOP/s (XLA's
 FLOP count of each whale's own, unpadded DDPG update at its own batch size, times its steps,
 over the time) and the matmul roofline measured here (the best of 256^3 to 1024^3 f32
-matmuls on one core; K processes: K times it).
+matmuls on one core; K processes: K times it), for each workload the mean of one measured
+just before it and one just after (the machine's speed drifts within a run).
 Writes benchmarks/results/train_throughput.json.
 """
 
@@ -288,6 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     for w in workloads(args.quick):
         print(f"{w['name']}: populations {w['populations']}, nets {w['actor']}/{w['critic']}",
               flush=True)
+        roof_before = roofline_gflops(1)
         res = run_workload(w, paths, rounds)
         if args.processes > 1:
             # by its module name, so the spawned workers unpickle process_worker from it
@@ -298,15 +300,23 @@ def main(argv: list[str] | None = None) -> int:
             pr["useful_gflops"] = (res[new_name]["useful_gflops"]
                                    * pr["whale_steps_per_s"] / res[new_name]["whale_steps_per_s"])
             res[proc_name] = pr
+        # the machine's speed drifts within a run: the workload's own roofline is the mean
+        # of one measured just before it and one just after
+        roof_after = roofline_gflops(1)
+        roof_w = (roof_before + roof_after) / 2
+        print(f"  matmul roofline around it: {roof_before:.1f} before, {roof_after:.1f} after",
+              flush=True)
         for name in [*paths, *([proc_name] if args.processes > 1 else [])]:
             # one core's roofline; k processes: k times it (k NumPy matmul processes do run
             # in parallel here; the training's own scaling is what the row measures)
             r = res[name]
-            rf = roof[1] * (args.processes if name == proc_name else 1)
+            rf = roof_w * (args.processes if name == proc_name else 1)
             rows.append({"workload": w["name"], "path": name,
                          "whale_steps_per_s": round(r["whale_steps_per_s"], 1),
                          "useful_gflops": round(r["useful_gflops"], 2),
                          "roofline_gflops": round(rf, 2),
+                         "roofline_gflops_before_after": [round(roof_before, 2),
+                                                          round(roof_after, 2)],
                          "fraction_of_roofline": round(r["useful_gflops"] / rf, 3)})
             print(f"  {name:40s} {r['whale_steps_per_s']:9.1f} whale-steps/s  "
                   f"{r['useful_gflops']:7.2f} useful GFLOP/s = "
