@@ -34,9 +34,8 @@ def deterministic_cpu() -> None:
     from one process to the next, which would break bitwise resume. Must run before JAX
     initialises its backend; a user's own setting of the flag in XLA_FLAGS wins (for the
     benchmarks; the experiment's `resolve` sets what its config asks for)."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_multi_thread_eigen" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {DETERMINISTIC_CPU_FLAG}".strip()
+    if _EIGEN not in os.environ.get("XLA_FLAGS", ""):
+        _set_deterministic(True)
 
 
 def backend_started() -> bool:
@@ -56,9 +55,14 @@ def deterministic_in_effect() -> bool:
     return value in ("false", "0")
 
 
-def _set_deterministic(on: bool) -> None:
+def _xla_flags(deterministic: bool) -> str:
+    """This process's XLA_FLAGS with the Eigen threading flag set for ``deterministic``."""
     toks = [t for t in os.environ.get("XLA_FLAGS", "").split() if not t.startswith(_EIGEN)]
-    os.environ["XLA_FLAGS"] = " ".join([*toks, DETERMINISTIC_CPU_FLAG] if on else toks)
+    return " ".join([*toks, DETERMINISTIC_CPU_FLAG] if deterministic else toks)
+
+
+def _set_deterministic(on: bool) -> None:
+    os.environ["XLA_FLAGS"] = _xla_flags(on)
 
 
 def _resolve_deterministic(want: bool, recorded: bool) -> bool:
@@ -155,9 +159,7 @@ def worker_env(cfg: ExperimentConfig) -> dict[str, str]:
     """Environment variables a Ray worker needs to compute as `cfg` says (XLA_FLAGS with or
     without the deterministic flag; JAX_PLATFORMS and JAX_ENABLE_X64 as set here); the
     worker resolves the same config and refuses what it cannot match."""
-    toks = [t for t in os.environ.get("XLA_FLAGS", "").split() if not t.startswith(_EIGEN)]
-    env = {"XLA_FLAGS": " ".join([*toks, DETERMINISTIC_CPU_FLAG] if cfg.deterministic
-                                 else toks)}
+    env = {"XLA_FLAGS": _xla_flags(cfg.deterministic)}
     for k in ("JAX_PLATFORMS", "JAX_ENABLE_X64"):
         if k in os.environ:
             env[k] = os.environ[k]
