@@ -119,11 +119,23 @@ def _then(v0: float, after):
 
 
 # ---- the JAX car on a flat straight --------------------------------------------------------
+def _flying(st: car_lib.CarState, car: car_lib.CarParams) -> car_lib.CarState:
+    """``st`` with the tyre force that full throttle at its speed had settled to (TORCS's car
+    arrives at a test's speed under full throttle, ``_then``), pose and speed unchanged; only
+    the dynamic car's force lags (``CarState.f_long``)."""
+    if not car.dynamic:
+        return st
+    full = jnp.asarray([0.0, 1.0, 0.0], jnp.float32)
+    held = jax.lax.fori_loop(0, 10, lambda _, s: car_lib.car_step(s, full, car, jnp.float32(DT))
+                             .replace(u=st.u, x=st.x), st)
+    return st.replace(f_long=held.f_long)
+
+
 @jax.jit
 def _jax_straight(car, u0, acts, shift):
     st = car_lib.car_at_rest(0.0, 0.0, 0.0, car)
-    st = jax.lax.cond(u0 > 0, lambda s: s.replace(
-        u=u0, gear=gearbox.gear_for(3.6 * u0, xp=jnp), shift=shift),
+    st = jax.lax.cond(u0 > 0, lambda s: _flying(s.replace(
+        u=u0, gear=gearbox.gear_for(3.6 * u0, xp=jnp), shift=shift), car),
         lambda s: s, st)
 
     def body(s, a):

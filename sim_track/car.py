@@ -53,7 +53,9 @@ left in a gear shift; engine speed omega; the four wheel speeds. One step of ``d
   spin or lock and it slides with ``mu N MF(s) sin(alpha) / s``, ``s = sqrt(1 + sin^2
   alpha)``. Then ``m (dv/dt + u r) = F_yf cos(delta) + F_yr``, ``I_z dr/dt = a F_yf
   cos(delta) - b F_yr`` and ``du/dt`` gains ``v r - F_yf sin(delta) / m``, integrated in
-  ``DYN_SUBSTEPS`` Euler substeps; below 3 m/s the kinematic bicycle, blended up to 6.
+  ``DYN_SUBSTEPS`` Euler substeps; below 3 m/s the kinematic bicycle, blended up to 6. Its
+  longitudinal tyre force follows the pedals with a first-order lag (``force_lag``, held in
+  ``CarState.f_long``): TORCS covers about two thirds of a pedal change in the first step.
 - Surface: ``car_step(..., off_road=True)`` (the env passes |trackPos| > 1 of the previous
   step) uses ``mu_offroad`` and ``rolling_offroad`` instead of ``mu`` and ``rolling``: the
   road's asphalt against the grass beside it, scaled as TORCS does (see below).
@@ -128,6 +130,7 @@ class CarParams:
     tyre_c: jax.Array  # its shape factor C (from the XML's "dynamic friction")
     tyre_e: jax.Array  # its curvature factor E
     brake_front: jax.Array  # the front axle's share of the brake force
+    force_lag: jax.Array  # s: the longitudinal tyre force's time constant (dynamic car)
     # static: the tyre slip (yaw lag, scrub, brake lock) is computed only where it is on, so
     # the default car's step is the one it always was
     tyre_slip: bool = struct.field(pytree_node=False, default=False)
@@ -241,6 +244,14 @@ DOWNFORCE = 2.33
 TORQUE_GAIN = 1.0
 SLIP_GAIN, DRIVE_SLIP = 0.0004, 0.065
 UNDERSTEER = 0.006
+# - FORCE_LAG_S 0.007 (the dynamic car only): TORCS's longitudinal force does not follow a
+#   pedal at once (its wheels' spin has to change first). In the first 0.02 s step after a
+#   change it covers 72 % of the change (full brake after coasting at 95 km/h), 78 % (full
+#   throttle after coasting), 66 % (half brake) and 64-70 % from full throttle to full brake
+#   at 200 and 100 km/h (docs/notes/scripts/issue13_pedal_onset.py); a first-order lag's
+#   share of a change in its first step is 1 - (tau / dt)(1 - exp(-dt / tau)), 67 % at
+#   0.007 s. Set by hand between those onsets, not least squares.
+FORCE_LAG_S = 0.007
 
 # From the source, not fitted:
 # - ENGINE_BRAKE 0.33: simuv2 engine.cpp reads the Engine section's "brake coefficient" with
@@ -339,7 +350,7 @@ def default_car(**overrides: float) -> CarParams:
         understeer=UNDERSTEER, gear_down_margin_kmh=gearbox.GEAR_DOWN_MARGIN_KMH,
         yaw_lag=YAW_LAG, cornering_stiffness=CORNERING_STIFFNESS,
         yaw_inertia=YAW_INERTIA, tyre_ca=WHEEL_STIFFNESS, tyre_c=MF_C, tyre_e=MF_E,
-        brake_front=_brake_front_share(),
+        brake_front=_brake_front_share(), force_lag=FORCE_LAG_S,
     )
     unknown = set(overrides) - set(base)
     if unknown:
@@ -429,6 +440,9 @@ class CarState:
     wheel_angle: jax.Array  # rad, the steered wheels (+ left), rate-limited
     omega: jax.Array
     wheel_spin: jax.Array  # [4] rad/s: FR, FL, RR, RL
+    # N: the longitudinal tyre force at the end of the step (the dynamic car's force lag);
+    # None for the other cars, so their state and checkpoints are what they always were
+    f_long: jax.Array | None = None
 
 
 def car_at_rest(x: jax.Array, y: jax.Array, yaw: jax.Array, car: CarParams) -> CarState:
@@ -439,7 +453,7 @@ def car_at_rest(x: jax.Array, y: jax.Array, yaw: jax.Array, car: CarParams) -> C
                     yaw=jnp.asarray(yaw, jnp.float32), u=z, v=z, yaw_rate=z,
                     gear=jnp.ones((), jnp.int32), shift=car.shift_time + z, wheel_angle=z,
                     omega=car.idle + z,
-                    wheel_spin=jnp.zeros((4,), jnp.float32))
+                    wheel_spin=jnp.zeros((4,), jnp.float32), f_long=z if car.dynamic else None)
 
 
 def car_at_speed(x: jax.Array, y: jax.Array, yaw: jax.Array, u: jax.Array, car: CarParams
@@ -573,6 +587,13 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     f_brake = f_brake_req if car.tyre_slip else jnp.minimum(f_brake_req, f_grip)
     f_resist = car.drag * u2 + rolling * m * G * (u > 0.0)
     f_long = jnp.clip(f_drive - f_brake, -f_grip, f_grip)
+    f_end = None
+    if car.dynamic:  # the tyre force follows the pedals with the lag force_lag: f_long is
+        # its mean over the step, f_end its value at the step's end
+        lag = jnp.maximum(car.force_lag, 1e-6)
+        decay = jnp.exp(-dt / lag)
+        f_end = f_long + (st.f_long - f_long) * decay
+        f_long = f_long + (st.f_long - f_long) * (lag / dt * (1.0 - decay))
     a_grip = f_grip / m
     a_long_tyre = f_long / m
     a_lat_max = jnp.sqrt(jnp.maximum(a_grip * a_grip - a_long_tyre * a_long_tyre, 0.0))
@@ -627,4 +648,4 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     omega = jnp.maximum(car.idle, (u_new * (1.0 + slip) + spin) / car.wheel_radius * ratio)
     omega = jnp.minimum(jnp.where(locked, car.idle, omega), car.revs_max)
     return CarState(x=x, y=y, yaw=yaw, u=u_new, v=v_new, yaw_rate=r, gear=gear, shift=shift,
-                    wheel_angle=delta, omega=omega, wheel_spin=wheel_spin)
+                    wheel_angle=delta, omega=omega, wheel_spin=wheel_spin, f_long=f_end)

@@ -98,3 +98,33 @@ def test_an_axle_that_spins_or_locks_keeps_only_the_sliding_lateral_force():
             pytest.approx(slide, rel=1e-5)
     assert slide < 0.2 * free
     assert float(car_lib._axle_lateral(grip, -alpha, jnp.float32(0.0), car)) == -free
+
+
+def _decelerations(car: car_lib.CarParams, n: int) -> list[float]:
+    """m/s^2 of deceleration in each of n steps of full brake after 50 steps of coasting
+    from 100 km/h in fourth gear."""
+    st = _drive(car, (0.0, 0.0, 0.0), 50, 100.0, gear=4)
+    step = jax.jit(lambda s: car_lib.car_step(s, jnp.asarray([0.0, 0.0, 1.0]), car, DT))
+    out = []
+    for _ in range(n):
+        nxt = step(st)
+        out.append(float(st.u - nxt.u) / float(DT))
+        st = nxt
+    return out
+
+
+def test_the_dynamic_cars_tyre_force_follows_a_pedal_with_torcs_onset():
+    """TORCS covers 55-78 % of a pedal change in the first 0.02 s step (issue 13's notes):
+    the dynamic car's force lag puts its first braking step in that range, settled by the
+    third; the kinematic car brakes in full at once and keeps no force state."""
+    dyn = car_lib.with_dynamics(car_lib.default_car())
+    d = _decelerations(dyn, 4)
+    coast = float(_drive(dyn, (0.0, 0.0, 0.0), 50, 100.0, gear=4).u
+                  - _drive(dyn, (0.0, 0.0, 0.0), 51, 100.0, gear=4).u) / float(DT)
+    onset = (d[0] - coast) / (d[3] - coast)
+    assert 0.55 <= onset <= 0.78
+    assert d[2] == pytest.approx(d[3], rel=0.02)
+    kin = car_lib.default_car()
+    k = _decelerations(kin, 2)
+    assert k[0] == pytest.approx(k[1], rel=0.02)
+    assert car_lib.car_at_rest(0.0, 0.0, 0.0, kin).f_long is None

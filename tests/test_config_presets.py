@@ -212,3 +212,20 @@ def test_learning_remedy_options_reach_the_ddpg_config():
                        ({"brake_burst_rate": 0.1, "noise": "torcs"}, "'brake_burst_rate'")):
         with pytest.raises(C.ConfigError, match=match):
             C.resolve("smoke", bad)
+
+
+def test_every_preset_drives_the_dynamic_car_with_the_gearbox_hysteresis():
+    """Issue 13: the JAX car whose policies hold in TORCS is what a run gets by default; a
+    config stored before the options existed resumes on the car it ran with."""
+    for name in C.PRESET_NAMES:
+        cfg = C.resolve(name)
+        assert (cfg.jax_car, cfg.gear_down_margin_kmh) == ("dynamic", 3.0)
+    assert C.resolve("quick", {"jax_car": "kinematic"}).jax_car == "kinematic"
+    stored = {k: v for k, v in C.resolve("smoke").to_dict().items()
+              if k not in ("jax_car", "gear_down_margin_kmh")}
+    old = C.from_dict(stored)
+    assert (old.jax_car, old.gear_down_margin_kmh) == ("kinematic", 0.0)
+    legacy = C.with_legacy_defaults(stored)  # what a resume layers over the preset
+    assert C.resolve("smoke", legacy).jax_car == "kinematic"
+    assert C.diff(stored, C.resolve("smoke", legacy).to_dict()) == []
+    assert C.diff(stored, C.resolve("smoke").to_dict()) == ["gear_down_margin_kmh", "jax_car"]

@@ -6,6 +6,13 @@ from typing import Any
 
 PRESET_NAMES = ("smoke", "quick", "paper")
 
+# The JAX car every preset drives (docs/notes/issue-13.md): the dynamic bicycle, whose greedy
+# policies hold in TORCS (5 of 7 Aalborg laps against the kinematic car's 0 of 5), and the
+# shared gearbox with 3 km/h of hysteresis on both backends (gym_torcs' rule without it
+# shifts back and forth at a threshold under part throttle: the launch and part-throttle
+# traces then miss TORCS's by 14-28 %).
+JAX_CAR = dict(jax_car="dynamic", gear_down_margin_kmh=3.0)
+
 PRESETS: dict[str, dict[str, Any]] = {
     # Plumbing only: tiny networks, every artefact in < 2 min on 2 cores.
     "smoke": dict(
@@ -23,6 +30,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         chunk_steps=20,
         explore_steps=200,
         checkpoint_every_s=0.0,
+        **JAX_CAR,
     ),
     # From benchmarks/learning.py on a 2-core CPU (docs/notes/issue-16.md): the recipe
     # (variant sfpb_ref_rules: no steer noise, the pre-activation penalty, the stochastic
@@ -49,6 +57,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         steer_theta=0.0,
         stochastic_brake=0.1,
         actor_preact_penalty=1.0,
+        **JAX_CAR,
     ),
     # Section 5.2 exactly (one WOA run: 8 whales x 10 iterations x 2000 episodes).
     "paper": dict(
@@ -65,5 +74,6 @@ PRESETS: dict[str, dict[str, Any]] = {
         warmup_steps=1_000,
         chunk_steps=2_000,
         checkpoint_every_s=300.0,
+        **JAX_CAR,
     ),
 }
