@@ -634,8 +634,9 @@ def _hysteresis_gear(margin: float):
 
 
 def gearbox_hysteresis(quick: bool, margin: float = HYSTERESIS_KMH) -> list[dict[str, Any]]:
-    """The launch and full throttle with a 2.1 % brake from the grid with the gearbox's
-    hysteresis (``gear_down_margin_kmh``) in both backends. Without it both cars hunt at
+    """The launch, full throttle with a 2.1 % brake and part_throttle's accel 0.7 rows from
+    the grid with the gearbox's hysteresis (``gear_down_margin_kmh``, every preset's) in both
+    backends. Without it both cars hunt at
     shift thresholds (a knife edge: which side of it a car ends on decides the trace);
     with it the traces measure the cars."""
     out = []
@@ -652,6 +653,18 @@ def gearbox_hysteresis(quick: bool, margin: float = HYSTERESIS_KMH) -> list[dict
             f"accel {accel}, brake {brake} from the grid: speed trace (0.5 s, 14 s)"
         out.append(trace_metric(f"{what}, both gearboxes with {margin:g} km/h of hysteresis",
                                 ts, tv, tt, j["v"], j["t"]))
+    n = 750 if quick else 1000
+    for accel, brake in ((0.7, 0.0), (0.7, 0.021)):  # part_throttle's rows, with it
+        gear = _hysteresis_gear(margin)
+        rec = torcs_run(STRAIGHT, lambda s, k, a=accel, b=brake, g=gear: (_axis(s), a, b, g(s)),
+                        n)
+        tt, tv = np.array([r["t"] for r in rec]), np.array([r["v"] for r in rec])
+        j = jax_straight(0.0, accel, brake, n, car=car)
+        for t1 in (5.0, n * DT - 1.0):
+            out.append(metric(f"accel {accel}, brake {brake} from the grid: speed at {t1:.0f} "
+                              f"s, both gearboxes with {margin:g} km/h of hysteresis", "km/h",
+                              float(np.interp(t1, tt, tv)),
+                              float(np.interp(t1, j["t"], j["v"])), 0.10))
     return out
 
 

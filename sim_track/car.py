@@ -533,8 +533,9 @@ def _dynamic_yaw(st: CarState, u: jax.Array, delta: jax.Array, n_front: jax.Arra
     grip_f, grip_r = mu * jnp.maximum(n_front, 0.0), mu * jnp.maximum(n_rear, 0.0)
     cos_d, sin_d = jnp.cos(delta), jnp.sin(delta)
     h = dt / DYN_SUBSTEPS
-    v, r, uk, dyaw = st.v, st.yaw_rate, u, jnp.zeros_like(u)
-    for _ in range(DYN_SUBSTEPS):
+
+    def substep(_, carry):
+        v, r, uk, dyaw = carry
         us = jnp.maximum(uk, 1.0)
         fyf = _axle_lateral(grip_f, delta - jnp.arctan2(v + a * r, us), x_front, car)
         fyr = _axle_lateral(grip_r, -jnp.arctan2(v - b * r, us), x_rear, car)
@@ -542,7 +543,12 @@ def _dynamic_yaw(st: CarState, u: jax.Array, delta: jax.Array, n_front: jax.Arra
         dr = (a * fyf * cos_d - b * fyr) / car.yaw_inertia
         du = v * r - fyf * sin_d / m
         v, r, uk = v + h * dv, r + h * dr, uk + h * du
-        dyaw = dyaw + h * r
+        return v, r, uk, dyaw + h * r
+
+    # a loop, not unrolled: XLA CPU would recompute the shared sines and cosines inside
+    # every fusion that reads them (about 1.7x the env's cost of this car); same floats
+    v, r, uk, dyaw = jax.lax.fori_loop(0, DYN_SUBSTEPS, substep,
+                                       (st.v, st.yaw_rate, u, jnp.zeros_like(u)))
     w = jnp.clip((u - DYN_BLEND_MS[0]) / (DYN_BLEND_MS[1] - DYN_BLEND_MS[0]), 0.0, 1.0)
     r_kin = u * jnp.tan(delta) / car.wheelbase
     return (w * dyaw + (1.0 - w) * dt * r_kin, w * v + (1.0 - w) * b * r_kin,
