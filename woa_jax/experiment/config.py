@@ -82,8 +82,8 @@ class ExperimentConfig:
     start_speed_kmh: float = 0.0  # > 0: flying training starts at 0..this km/h (jaxsim)
     episode_rules: str = "paper"  # sim_track.rules: when an episode ends (both backends)
     no_progress_steps: int = -1  # -1 = the rule set's own
-    # every preset sets these two (presets.JAX_CAR: dynamic, 3 km/h); the field defaults are
-    # what stored configs written before the options existed ran with
+    # the quick and paper presets set these two (presets.JAX_CAR: dynamic, 3 km/h); the
+    # field defaults are smoke's and what configs stored before the options ran with
     gear_down_margin_kmh: float = 0.0  # the shared gearbox's hysteresis (both backends)
     jax_car: str = "kinematic"  # the JAX car's model (jaxsim only; TORCS has its own car)
     val_episodes: int = 10
@@ -162,17 +162,16 @@ HELP = {
     "it, the car drives on the verge and the reward's -Vx|trackPos| punishes it; backwards "
     "ends it; no-progress rule off). The JAX car ends an episode past its barrier stand-in",
     "gear_down_margin_kmh": "the automatic gearbox's hysteresis in km/h, on both backends "
-    "and in validation (sim_track.gearbox): shift down only this far below a threshold (3, "
-    "every preset's: the JAX car's launch and pedal traces then match TORCS's, see "
-    "benchmarks.sim_vs_torcs; 0: gym_torcs' rule, which hunts between two gears at a "
-    "threshold under part throttle or a held small brake)",
+    "and in validation (sim_track.gearbox): shift down only this far below a threshold (3 "
+    "in the quick and paper presets: the JAX car's launch and pedal traces then match "
+    "TORCS's, see benchmarks.sim_vs_torcs; 0: gym_torcs' rule, which hunts between two "
+    "gears at a threshold under part throttle or a held small brake)",
     "jax_car": "the JAX car's model (--backend jaxsim; TORCS drives its own car): dynamic "
-    "(every preset's: axle tyre forces from TORCS's magic formula, yaw inertia and the "
-    "tyre force's lag behind the pedals; the car spins as TORCS's does, and more of the "
-    "laps its agents learn hold in TORCS, see benchmarks.agent_transfer) | kinematic (a "
-    "kinematic bicycle with a grip limit, about 1.7x the env steps per second) | tyre_slip "
-    "(the kinematic car plus a yaw lag, front-tyre scrub and brakes that lock under "
-    "throttle)",
+    "(the quick and paper presets': axle tyre forces from TORCS's magic formula, yaw "
+    "inertia and the tyre force's lag behind the pedals; the car spins as TORCS's does, and "
+    "more of the laps its agents learn hold in TORCS, see benchmarks.agent_transfer) | "
+    "kinematic (a kinematic bicycle with a grip limit, faster) | tyre_slip (the kinematic "
+    "car plus a yaw lag, front-tyre scrub and brakes that lock under throttle)",
     "no_progress_steps": "override the rule set's no-progress rule: end an episode after "
     "this many consecutive steps below 5 km/h of progress (0 = never; -1 = the set's own)",
     "random_start": "start each training episode at one of 64 points along the track "

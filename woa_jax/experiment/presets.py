@@ -6,11 +6,12 @@ from typing import Any
 
 PRESET_NAMES = ("smoke", "quick", "paper")
 
-# The JAX car every preset drives (docs/notes/issue-13.md): the dynamic bicycle, whose greedy
-# policies hold in TORCS (5 of 7 Aalborg laps against the kinematic car's 0 of 5), and the
-# shared gearbox with 3 km/h of hysteresis on both backends (gym_torcs' rule without it
-# shifts back and forth at a threshold under part throttle: the launch and part-throttle
-# traces then miss TORCS's by 14-28 %).
+# The JAX car the quick and paper presets drive (docs/notes/issue-13.md): the dynamic
+# bicycle, whose greedy policies hold in TORCS (5 of 7 Aalborg laps against the kinematic
+# car's 0 of 5), and the shared gearbox with 3 km/h of hysteresis on both backends
+# (gym_torcs' rule without it shifts back and forth at a threshold under part throttle: the
+# launch and part-throttle traces then miss TORCS's by 14-28 %). Smoke, plumbing only, keeps
+# the library's defaults, which custom env factories need not know.
 JAX_CAR = dict(jax_car="dynamic", gear_down_margin_kmh=3.0)
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -30,7 +31,6 @@ PRESETS: dict[str, dict[str, Any]] = {
         chunk_steps=20,
         explore_steps=200,
         checkpoint_every_s=0.0,
-        **JAX_CAR,
     ),
     # From benchmarks/learning.py on a 2-core CPU (docs/notes/issue-16.md): the recipe
     # (variant sfpb_ref_rules: no steer noise, the pre-activation penalty, the stochastic
