@@ -212,23 +212,3 @@ def test_learning_remedy_options_reach_the_ddpg_config():
                        ({"brake_burst_rate": 0.1, "noise": "torcs"}, "'brake_burst_rate'")):
         with pytest.raises(C.ConfigError, match=match):
             C.resolve("smoke", bad)
-
-
-def test_quick_and_paper_drive_the_dynamic_car_with_the_gearbox_hysteresis():
-    """Issue 13: the JAX car whose policies hold in TORCS is what a run gets by default (smoke,
-    plumbing only, keeps the library's defaults); a config stored before the options existed
-    resumes on the car it ran with."""
-    for name in ("quick", "paper"):
-        cfg = C.resolve(name)
-        assert (cfg.jax_car, cfg.gear_down_margin_kmh) == ("dynamic", 3.0)
-    assert (C.resolve("smoke").jax_car, C.resolve("smoke").gear_down_margin_kmh) == (
-        "kinematic", 0.0)
-    assert C.resolve("quick", {"jax_car": "kinematic"}).jax_car == "kinematic"
-    stored = {k: v for k, v in C.resolve("quick").to_dict().items()
-              if k not in ("jax_car", "gear_down_margin_kmh")}
-    old = C.from_dict(stored)
-    assert (old.jax_car, old.gear_down_margin_kmh) == ("kinematic", 0.0)
-    legacy = C.with_legacy_defaults(stored)  # what a resume layers over the preset
-    assert C.resolve("quick", legacy).jax_car == "kinematic"
-    assert C.diff(stored, C.resolve("quick", legacy).to_dict()) == []
-    assert C.diff(stored, C.resolve("quick").to_dict()) == ["gear_down_margin_kmh", "jax_car"]

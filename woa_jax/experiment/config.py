@@ -82,8 +82,6 @@ class ExperimentConfig:
     start_speed_kmh: float = 0.0  # > 0: flying training starts at 0..this km/h (jaxsim)
     episode_rules: str = "paper"  # sim_track.rules: when an episode ends (both backends)
     no_progress_steps: int = -1  # -1 = the rule set's own
-    # the quick and paper presets set these two (presets.JAX_CAR: dynamic, 3 km/h); the
-    # field defaults are smoke's and what configs stored before the options ran with
     gear_down_margin_kmh: float = 0.0  # the shared gearbox's hysteresis (both backends)
     jax_car: str = "kinematic"  # the JAX car's model (jaxsim only; TORCS has its own car)
     val_episodes: int = 10
@@ -162,16 +160,18 @@ HELP = {
     "it, the car drives on the verge and the reward's -Vx|trackPos| punishes it; backwards "
     "ends it; no-progress rule off). The JAX car ends an episode past its barrier stand-in",
     "gear_down_margin_kmh": "the automatic gearbox's hysteresis in km/h, on both backends "
-    "and in validation (sim_track.gearbox): shift down only this far below a threshold (3 "
-    "in the quick and paper presets: the JAX car's launch and pedal traces then match "
-    "TORCS's, see benchmarks.sim_vs_torcs; 0: gym_torcs' rule, which hunts between two "
-    "gears at a threshold under part throttle or a held small brake)",
-    "jax_car": "the JAX car's model (--backend jaxsim; TORCS drives its own car): dynamic "
-    "(the quick and paper presets': axle tyre forces from TORCS's magic formula, yaw "
-    "inertia and the tyre force's lag behind the pedals; the car spins as TORCS's does, and "
-    "more of the laps its agents learn hold in TORCS, see benchmarks.agent_transfer) | "
-    "kinematic (a kinematic bicycle with a grip limit, faster) | tyre_slip (the kinematic "
-    "car plus a yaw lag, front-tyre scrub and brakes that lock under throttle)",
+    "and in validation (sim_track.gearbox): shift down only this far below a threshold (0, "
+    "the default: gym_torcs' rule, which hunts between two gears at a threshold under a "
+    "held small brake; 3 makes the JAX car's launch and pedal traces match TORCS's, see "
+    "benchmarks.sim_vs_torcs)",
+    "jax_car": "the JAX car's model (--backend jaxsim; TORCS drives its own car): kinematic "
+    "(the default: a kinematic bicycle with a grip limit) | tyre_slip (plus a yaw lag, "
+    "front-tyre scrub and brakes that lock under throttle) | dynamic (axle tyre forces from "
+    "TORCS's magic formula, yaw inertia and the tyre force's lag behind the pedals: with "
+    "--gear-down-margin-kmh 3 every manoeuvre of benchmarks.sim_vs_torcs within issue 13's "
+    "tolerances, and more of the laps its agents learn hold in TORCS, see "
+    "benchmarks.agent_transfer; about 0.8x the env steps per second; it learns laps more "
+    "slowly: the quick preset laps nothing on it within 100k steps)",
     "no_progress_steps": "override the rule set's no-progress rule: end an episode after "
     "this many consecutive steps below 5 km/h of progress (0 = never; -1 = the set's own)",
     "random_start": "start each training episode at one of 64 points along the track "
@@ -536,13 +536,11 @@ def validate(cfg: ExperimentConfig) -> None:
 
 
 # What a stored config written before an option existed ran with, where that is not the
-# option's default or its preset's: runs before lane groups computed the population as one
-# vmapped batch; runs before the JAX car's options drove the kinematic car without hysteresis.
+# option's default: runs before lane groups computed the population as one vmapped batch.
 LEGACY_DEFAULTS: dict[str, Any] = {"lane_group": -1, "explore_steps": 0, "episode_rules": "paper",
                                    "no_progress_steps": -1, "stochastic_brake": 0.0,
                                    "warmup_actions": "policy", "final_init": "3e-3",
-                                   "batch_bucket_step": 0, "jax_car": "kinematic",
-                                   "gear_down_margin_kmh": 0.0}
+                                   "batch_bucket_step": 0}
 
 
 def with_legacy_defaults(stored: dict[str, Any]) -> dict[str, Any]:

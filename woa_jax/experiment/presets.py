@@ -6,14 +6,6 @@ from typing import Any
 
 PRESET_NAMES = ("smoke", "quick", "paper")
 
-# The JAX car the quick and paper presets drive (docs/notes/issue-13.md): the dynamic
-# bicycle, whose greedy policies hold in TORCS (5 of 7 Aalborg laps against the kinematic
-# car's 0 of 5), and the shared gearbox with 3 km/h of hysteresis on both backends
-# (gym_torcs' rule without it shifts back and forth at a threshold under part throttle: the
-# launch and part-throttle traces then miss TORCS's by 14-28 %). Smoke, plumbing only, keeps
-# the library's defaults, which custom env factories need not know.
-JAX_CAR = dict(jax_car="dynamic", gear_down_margin_kmh=3.0)
-
 PRESETS: dict[str, dict[str, Any]] = {
     # Plumbing only: tiny networks, every artefact in < 2 min on 2 cores.
     "smoke": dict(
@@ -57,7 +49,6 @@ PRESETS: dict[str, dict[str, Any]] = {
         steer_theta=0.0,
         stochastic_brake=0.1,
         actor_preact_penalty=1.0,
-        **JAX_CAR,
     ),
     # Section 5.2 exactly (one WOA run: 8 whales x 10 iterations x 2000 episodes).
     "paper": dict(
@@ -74,6 +65,5 @@ PRESETS: dict[str, dict[str, Any]] = {
         warmup_steps=1_000,
         chunk_steps=2_000,
         checkpoint_every_s=300.0,
-        **JAX_CAR,
     ),
 }
