@@ -51,7 +51,8 @@ left in a gear shift; engine speed omega; the four wheel speeds. One step of ``d
   ``MF`` TORCS's magic formula (``magic_formula``) and ``x`` the axle's longitudinal force
   over its grip (the rear's drive and brake, the front's brake); at ``x >= 1`` its wheels
   spin or lock and it slides with ``mu N MF(s) sin(alpha) / s``, ``s = sqrt(1 + sin^2
-  alpha)``. Then ``m (dv/dt + u r) = F_yf cos(delta) + F_yr``, ``I_z dr/dt = a F_yf
+  alpha)`` (on s in [1, sqrt 2] MF is taken as the line through its ends, within 0.25 %:
+  ``sliding_formula``). Then ``m (dv/dt + u r) = F_yf cos(delta) + F_yr``, ``I_z dr/dt = a F_yf
   cos(delta) - b F_yr`` and ``du/dt`` gains ``v r - F_yf sin(delta) / m``, integrated in
   ``DYN_SUBSTEPS`` Euler substeps; below 3 m/s the kinematic bicycle, blended up to 6. Its
   longitudinal tyre force follows the pedals with a first-order lag (``force_lag``, held in
@@ -508,16 +509,25 @@ def magic_formula(s: jax.Array, car: CarParams) -> jax.Array:
                                            + car.tyre_e * jnp.arctan(bx)))
 
 
-def _axle_lateral(grip: jax.Array, alpha: jax.Array, x: jax.Array, car: CarParams
-                  ) -> jax.Array:
-    """An axle's lateral force (N, towards + alpha) at slip angle alpha with grip mu N,
-    whose tyres also carry the longitudinal share x of that grip (module docstring)."""
-    sy = jnp.abs(jnp.sin(alpha))
+def sliding_formula(car: CarParams) -> tuple[jax.Array, jax.Array]:
+    """(MF(1), MF(sqrt 2) - MF(1)): a sliding tyre's slip s = sqrt(1 + sin^2 alpha) lies in
+    [1, sqrt 2], where MF(s) is within 0.25 % (absolute, of the peak 1) of the line
+    MF(1) + sin^2(alpha) (MF(sqrt 2) - MF(1)); computed once per step, not per substep."""
+    mf1 = magic_formula(jnp.float32(1.0), car)
+    return mf1, magic_formula(jnp.float32(math.sqrt(2.0)), car) - mf1
+
+
+def _axle_lateral(grip: jax.Array, sin_alpha: jax.Array, x: jax.Array, car: CarParams,
+                  slide: tuple[jax.Array, jax.Array]) -> jax.Array:
+    """An axle's lateral force (N, towards + alpha) at slip angle alpha (given as its sine)
+    with grip mu N, whose tyres also carry the longitudinal share x of that grip (module
+    docstring; ``slide``: ``sliding_formula(car)``)."""
+    sy2 = sin_alpha * sin_alpha
+    sy = jnp.abs(sin_alpha)
     rolling = magic_formula(sy, car) * jnp.sqrt(jnp.maximum(1.0 - x * x, 0.0))
-    s_slide = jnp.sqrt(1.0 + sy * sy)
-    sliding = magic_formula(s_slide, car) * sy / s_slide
+    sliding = (slide[0] + sy2 * slide[1]) * sy / jnp.sqrt(1.0 + sy2)
     share = jnp.where(x >= 1.0, sliding, jnp.maximum(rolling, sliding))
-    return grip * share * jnp.sign(alpha)
+    return grip * share * jnp.sign(sin_alpha)
 
 
 def _dynamic_yaw(st: CarState, u: jax.Array, delta: jax.Array, n_front: jax.Array,
@@ -533,12 +543,16 @@ def _dynamic_yaw(st: CarState, u: jax.Array, delta: jax.Array, n_front: jax.Arra
     grip_f, grip_r = mu * jnp.maximum(n_front, 0.0), mu * jnp.maximum(n_rear, 0.0)
     cos_d, sin_d = jnp.cos(delta), jnp.sin(delta)
     h = dt / DYN_SUBSTEPS
+    slide = sliding_formula(car)
 
     def substep(_, carry):
         v, r, uk, dyaw = carry
         us = jnp.maximum(uk, 1.0)
-        fyf = _axle_lateral(grip_f, delta - jnp.arctan2(v + a * r, us), x_front, car)
-        fyr = _axle_lateral(grip_r, -jnp.arctan2(v - b * r, us), x_rear, car)
+        # the slip angles' sines, sin(delta - atan2(p, u)) and sin(-atan2(q, u)), as ratios
+        pf, pr = v + a * r, v - b * r
+        sin_f = (sin_d * us - cos_d * pf) / jnp.sqrt(us * us + pf * pf)
+        fyf = _axle_lateral(grip_f, sin_f, x_front, car, slide)
+        fyr = _axle_lateral(grip_r, -pr / jnp.sqrt(us * us + pr * pr), x_rear, car, slide)
         dv = (fyf * cos_d + fyr) / m - uk * r
         dr = (a * fyf * cos_d - b * fyr) / car.yaw_inertia
         du = v * r - fyf * sin_d / m
@@ -546,7 +560,7 @@ def _dynamic_yaw(st: CarState, u: jax.Array, delta: jax.Array, n_front: jax.Arra
         return v, r, uk, dyaw + h * r
 
     # a loop, not unrolled: XLA CPU would recompute the shared sines and cosines inside
-    # every fusion that reads them (about 1.7x the env's cost of this car); same floats
+    # every fusion that reads them (about 1.7x the env's cost of this car)
     v, r, uk, dyaw = jax.lax.fori_loop(0, DYN_SUBSTEPS, substep,
                                        (st.v, st.yaw_rate, u, jnp.zeros_like(u)))
     w = jnp.clip((u - DYN_BLEND_MS[0]) / (DYN_BLEND_MS[1] - DYN_BLEND_MS[0]), 0.0, 1.0)

@@ -84,20 +84,27 @@ def test_full_throttle_out_of_a_slow_corner_spins_the_dynamic_car_only():
 
 def test_an_axle_that_spins_or_locks_keeps_only_the_sliding_lateral_force():
     """The combined slip rule: the longitudinal share x leaves sqrt(1 - x^2) of the lateral
-    force; at x >= 1 the axle slides, with TORCS's slip vector (1, sin alpha) / s."""
+    force; at x >= 1 the axle slides, with TORCS's slip vector (1, sin alpha) / s (its
+    magic formula on s in [1, sqrt 2] taken as a line within 0.25 %)."""
     car = car_lib.default_car()
+    slide_mf = car_lib.sliding_formula(car)
     grip, alpha = jnp.float32(10_000.0), jnp.float32(0.1)
-    free = float(car_lib._axle_lateral(grip, alpha, jnp.float32(0.0), car))
-    assert free == pytest.approx(10_000.0 * float(car_lib.magic_formula(jnp.sin(alpha), car)))
-    half = float(car_lib._axle_lateral(grip, alpha, jnp.float32(0.6), car))
+    sin_a = jnp.sin(alpha)
+    free = float(car_lib._axle_lateral(grip, sin_a, jnp.float32(0.0), car, slide_mf))
+    assert free == pytest.approx(10_000.0 * float(car_lib.magic_formula(sin_a, car)))
+    half = float(car_lib._axle_lateral(grip, sin_a, jnp.float32(0.6), car, slide_mf))
     assert half == pytest.approx(0.8 * free, rel=1e-5)
     s = math.sqrt(1.0 + math.sin(0.1) ** 2)
     slide = 10_000.0 * float(car_lib.magic_formula(jnp.float32(s), car)) * math.sin(0.1) / s
     for x in (1.0, 2.5):
-        assert float(car_lib._axle_lateral(grip, alpha, jnp.float32(x), car)) == \
-            pytest.approx(slide, rel=1e-5)
+        assert float(car_lib._axle_lateral(grip, sin_a, jnp.float32(x), car, slide_mf)) == \
+            pytest.approx(slide, rel=3e-3)
     assert slide < 0.2 * free
-    assert float(car_lib._axle_lateral(grip, -alpha, jnp.float32(0.0), car)) == -free
+    t = np.linspace(0.0, 1.0, 201, dtype=np.float32)  # sin^2 alpha over its range
+    exact = np.asarray(car_lib.magic_formula(jnp.sqrt(1.0 + jnp.asarray(t)), car))
+    line = float(slide_mf[0]) + t * float(slide_mf[1])
+    assert np.max(np.abs(exact - line)) < 0.0026
+    assert float(car_lib._axle_lateral(grip, -sin_a, jnp.float32(0.0), car, slide_mf)) == -free
 
 
 def _decelerations(car: car_lib.CarParams, n: int) -> list[float]:
