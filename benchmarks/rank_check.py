@@ -44,8 +44,10 @@ def draw_sets(k: int, seed: int, space_name: str = "wide") -> dict[str, np.ndarr
 
 
 def backend_fitness(backend: str, values: dict[str, np.ndarray], steps: int, seed: int,
-                    work: Path) -> tuple[np.ndarray, float]:
-    """Train the sets as one population on one backend; (fitness per set, wall seconds)."""
+                    work: Path, car: dict[str, Any] | None = None) -> tuple[np.ndarray, float]:
+    """Train the sets as one population on one backend; (fitness per set, wall seconds).
+    ``car``: config options of the car (jax_car, gear_down_margin_kmh; TORCS takes the
+    gearbox's)."""
     import jax
 
     from woa_jax.experiment import Experiment, config
@@ -56,7 +58,7 @@ def backend_fitness(backend: str, values: dict[str, np.ndarray], steps: int, see
                                    "explore_steps": min(steps, 80_000), "n_whales": n,
                                    "warmup_steps": min(1_000, steps // 3),
                                    "chunk_steps": min(2_000, steps),
-                                   "checkpoint_every_s": 0.0})
+                                   "checkpoint_every_s": 0.0, **(car or {})})
     exp = Experiment(cfg, run_dir=work / backend, progress=RunProgress(1, quiet=True))
     (work / backend).mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -105,8 +107,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=None,
                     help="env steps per whale on each backend (default 30,000)")
     ap.add_argument("--seed", type=int, default=0, help="draws and training key (default 0)")
+    ap.add_argument("--jax-car", default="kinematic", choices=("kinematic", "tyre_slip", "dynamic"),
+                    help="the JAX car's model (the pipeline's --jax-car; default kinematic)")
+    ap.add_argument("--gear-down-margin-kmh", type=float, default=0.0, metavar="KMH",
+                    help="the gearbox's hysteresis on both backends (default 0)")
     ap.add_argument("--out", default=str(RESULTS / "rank_check.json"))
     args = ap.parse_args(argv)
+    car = {"jax_car": args.jax_car, "gear_down_margin_kmh": args.gear_down_margin_kmh}
     from woa_jax.experiment.runtime import deterministic_cpu
 
     deterministic_cpu()
@@ -119,13 +126,13 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="rank-check-") as tmp:
         for b in BACKENDS:
             print(f"training {k} sets x {steps:,} steps on {b} ...", flush=True)
-            fit[b], wall[b] = backend_fitness(b, values, steps, args.seed, Path(tmp))
+            fit[b], wall[b] = backend_fitness(b, values, steps, args.seed, Path(tmp), car)
     corr = rank_correlation(fit["jaxsim"], fit["torcs"])
     table = markdown(values, fit, corr)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     payload: dict[str, Any] = {
-        "benchmark": "rank_check", "quick": args.quick, "seed": args.seed,
+        "benchmark": "rank_check", "quick": args.quick, "seed": args.seed, "car": car,
         "steps_per_whale": steps, "sets": {n: v.tolist() for n, v in values.items()},
         "fitness": {b: f.tolist() for b, f in fit.items()}, **corr,
         "wall_s": {b: round(w, 1) for b, w in wall.items()},
