@@ -610,6 +610,10 @@ def car_step(st: CarState, action: jax.Array, car: CarParams, dt: jax.Array,
     f_end = None
     if car.dynamic:  # the tyre force follows the pedals with the lag force_lag: f_long is
         # its mean over the step, f_end its value at the step's end
+        if st.f_long is None:
+            raise ValueError("car_step: the dynamic car's state carries its tyre force "
+                             "(CarState.f_long); make the state with car_at_rest or "
+                             "car_at_speed of the dynamic car, not of another car")
         lag = jnp.maximum(car.force_lag, 1e-6)
         decay = jnp.exp(-dt / lag)
         f_end = f_long + (st.f_long - f_long) * decay

@@ -135,3 +135,5 @@ def test_the_dynamic_cars_tyre_force_follows_a_pedal_with_torcs_onset():
     k = _decelerations(kin, 2)
     assert k[0] == pytest.approx(k[1], rel=0.02)
     assert car_lib.car_at_rest(0.0, 0.0, 0.0, kin).f_long is None
+    with pytest.raises(ValueError, match="CarState.f_long"):  # a kinematic car's state
+        car_lib.car_step(car_lib.car_at_rest(0.0, 0.0, 0.0, kin), jnp.zeros(3), dyn, DT)
