@@ -602,20 +602,25 @@ def plots(traces: dict[str, Any], folder: Path) -> list[str]:
     return names
 
 
-def part_throttle(quick: bool) -> list[dict[str, Any]]:
-    """From the grid at constant part pedals, the shared gearbox: accel 0.7 alone, and with
-    the 2 % brake that sigmoid brake heads never quite release (issue 16's trained actors:
-    brake ~0.02), which holds the car at a shift threshold."""
+def part_throttle(quick: bool, pedals=((0.7, 0.0), (0.7, 0.021), (1.0, 0.021)),
+                  margin: float = 0.0) -> list[dict[str, Any]]:
+    """From the grid at constant part pedals, the shared gearbox (``margin`` km/h of
+    hysteresis in both backends): accel 0.7 alone, and with the 2 % brake that sigmoid brake
+    heads never quite release (issue 16's trained actors: brake ~0.02), which holds the car
+    at a shift threshold."""
     out = []
     n = 750 if quick else 1000
-    for accel, brake in ((0.7, 0.0), (0.7, 0.021), (1.0, 0.021)):
-        rec = torcs_run(STRAIGHT, lambda s, k, a=accel, b=brake: (
-            _axis(s), a, b, gearbox.gear_for_float(s["speedX"][0])), n)
+    car = jax_car(gear_down_margin_kmh=margin)
+    tag = f", both gearboxes with {margin:g} km/h of hysteresis" if margin else ""
+    for accel, brake in pedals:
+        gear = _hysteresis_gear(margin)
+        rec = torcs_run(STRAIGHT, lambda s, k, a=accel, b=brake, g=gear: (_axis(s), a, b, g(s)),
+                        n)
         tt, tv = np.array([r["t"] for r in rec]), np.array([r["v"] for r in rec])
-        j = jax_straight(0.0, accel, brake, n)
+        j = jax_straight(0.0, accel, brake, n, car=car)
         for t1 in (5.0, n * DT - 1.0):
             out.append(metric(f"accel {accel}, brake {brake} from the grid: speed at "
-                              f"{t1:.0f} s", "km/h", float(np.interp(t1, tt, tv)),
+                              f"{t1:.0f} s{tag}", "km/h", float(np.interp(t1, tt, tv)),
                               float(np.interp(t1, j["t"], j["v"])), 0.10))
     return out
 
@@ -635,10 +640,9 @@ def _hysteresis_gear(margin: float):
 
 def gearbox_hysteresis(quick: bool, margin: float = HYSTERESIS_KMH) -> list[dict[str, Any]]:
     """The launch, full throttle with a 2.1 % brake and part_throttle's accel 0.7 rows from
-    the grid with the gearbox's hysteresis (``gear_down_margin_kmh``, every preset's) in both
-    backends. Without it both cars hunt at
-    shift thresholds (a knife edge: which side of it a car ends on decides the trace);
-    with it the traces measure the cars."""
+    the grid with the gearbox's hysteresis (``gear_down_margin_kmh``) in both backends.
+    Without it both cars hunt at shift thresholds (a knife edge: which side of it a car ends
+    on decides the trace); with it the traces measure the cars."""
     out = []
     n = 700
     car = jax_car(gear_down_margin_kmh=margin)
@@ -653,19 +657,7 @@ def gearbox_hysteresis(quick: bool, margin: float = HYSTERESIS_KMH) -> list[dict
             f"accel {accel}, brake {brake} from the grid: speed trace (0.5 s, 14 s)"
         out.append(trace_metric(f"{what}, both gearboxes with {margin:g} km/h of hysteresis",
                                 ts, tv, tt, j["v"], j["t"]))
-    n = 750 if quick else 1000
-    for accel, brake in ((0.7, 0.0), (0.7, 0.021)):  # part_throttle's rows, with it
-        gear = _hysteresis_gear(margin)
-        rec = torcs_run(STRAIGHT, lambda s, k, a=accel, b=brake, g=gear: (_axis(s), a, b, g(s)),
-                        n)
-        tt, tv = np.array([r["t"] for r in rec]), np.array([r["v"] for r in rec])
-        j = jax_straight(0.0, accel, brake, n, car=car)
-        for t1 in (5.0, n * DT - 1.0):
-            out.append(metric(f"accel {accel}, brake {brake} from the grid: speed at {t1:.0f} "
-                              f"s, both gearboxes with {margin:g} km/h of hysteresis", "km/h",
-                              float(np.interp(t1, tt, tv)),
-                              float(np.interp(t1, j["t"], j["v"])), 0.10))
-    return out
+    return out + part_throttle(quick, ((0.7, 0.0), (0.7, 0.021)), margin)
 
 
 WAVES = ((0.3, 5), (0.6, 5), (1.0, 3), (1.0, 10))  # steer amplitude, half period in steps

@@ -171,7 +171,7 @@ HELP = {
     "--gear-down-margin-kmh 3 every manoeuvre of benchmarks.sim_vs_torcs within issue 13's "
     "tolerances, and more of the laps its agents learn hold in TORCS, see "
     "benchmarks.agent_transfer; about 0.8x the env steps per second; it learns laps more "
-    "slowly: the quick preset laps nothing on it within 100k steps)",
+    "slowly: seed 0's quick run on it lapped nothing within 100k steps)",
     "no_progress_steps": "override the rule set's no-progress rule: end an episode after "
     "this many consecutive steps below 5 km/h of progress (0 = never; -1 = the set's own)",
     "random_start": "start each training episode at one of 64 points along the track "
