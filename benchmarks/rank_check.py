@@ -46,7 +46,7 @@ def draw_sets(k: int, seed: int, space_name: str = "wide") -> dict[str, np.ndarr
 def backend_fitness(backend: str, values: dict[str, np.ndarray], steps: int, seed: int,
                     work: Path, car: dict[str, Any] | None = None) -> tuple[np.ndarray, float]:
     """Train the sets as one population on one backend; (fitness per set, wall seconds).
-    ``car``: config options of the car (jax_car, gear_down_margin_kmh; TORCS takes the
+    ``car``: config options of the car (jax_car, gear_down_margin_kmh, walls; TORCS takes the
     gearbox's)."""
     import jax
 
@@ -111,9 +111,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="the JAX car's model (the pipeline's --jax-car; default kinematic)")
     ap.add_argument("--gear-down-margin-kmh", type=float, default=0.0, metavar="KMH",
                     help="the gearbox's hysteresis on both backends (default 0)")
+    ap.add_argument("--walls", action="store_true",
+                    help="TORCS's walls on the JAX car (the pipeline's --walls)")
     ap.add_argument("--out", default=str(RESULTS / "rank_check.json"))
     args = ap.parse_args(argv)
-    car = {"jax_car": args.jax_car, "gear_down_margin_kmh": args.gear_down_margin_kmh}
+    car = {"jax_car": args.jax_car, "gear_down_margin_kmh": args.gear_down_margin_kmh,
+           "walls": args.walls}
     from woa_jax.experiment.runtime import deterministic_cpu
 
     deterministic_cpu()

@@ -16,8 +16,9 @@ Terminated: facing backwards (cos(angle) < 0), no progress (speedX * cos(angle) 
 the road (|trackPos| > 1) where ``offroad_ends`` ("paper"). Where it does not
 ("reference"), the car drives on off the road, on the off-road surface (lower grip, higher
 rolling resistance: ``sim_track.car``), its rays reading -1, until it is back on the road
-or past ``barrier_track_pos`` (this car has no barriers: that ends the episode,
-``info["barrier"]``). Truncated: ``max_steps`` steps reached (and not terminated).
+or past ``barrier_track_pos`` (without ``walls`` this car has no barriers: that ends the
+episode, ``info["barrier"]``; with ``walls`` TORCS's walls hold it at the track's barriers,
+``sim_track.walls``, and it slides along them as TORCS's car does). Truncated: ``max_steps`` steps reached (and not terminated).
 
 Starts: at rest, centred, on the start line, or with ``random_start`` on one of
 ``n_starts`` evenly spaced points of the centreline, drawn uniformly at each reset; the
@@ -45,6 +46,7 @@ from flax import struct
 
 from sim_track import obs as obs_lib
 from sim_track import rules as rules_lib
+from sim_track import walls as walls_lib
 from sim_track.car import (
     DYNAMIC_SPREAD_FIELDS,
     SPREAD_FIELDS,
@@ -63,7 +65,7 @@ from sim_track.tracks import Track, load_track, pad_track
 
 MS_TO_KMH = 3.6
 # default_params keywords of the JAX car alone (TORCS has its own tyres and yaw dynamics)
-JAX_CAR_OPTIONS = ("tyre_slip", "dynamic", "car_spread")
+JAX_CAR_OPTIONS = ("tyre_slip", "dynamic", "car_spread", "walls")
 GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0  # the flying starts' speed sequence
 FLYING_N_STARTS = 1024  # start points of flying starts (Aalborg: one per 2.5 m)
 
@@ -94,6 +96,8 @@ class EnvParams:
     start_obs: jax.Array  # [K, 29]
     # static: (car field, relative spread) pairs drawn per episode (sim_track.car.car_spread)
     car_spread: tuple = struct.field(pytree_node=False, default=())
+    # static: TORCS's walls hold the car (sim_track.walls) instead of the barrier stand-in
+    walls: bool = struct.field(pytree_node=False, default=False)
 
 
 @struct.dataclass
@@ -130,6 +134,13 @@ def read_sensors(track: Track, car: CarState, seg_guess: jax.Array,
                  angles: jax.Array) -> Sensors:
     """Localise the car and read the SCR sensors (rays all -1 off the road)."""
     seg, _, d, s, heading = localise(track, seg_guess, car.x, car.y)
+    return sensors_at(track, car, seg, d, s, heading, angles)
+
+
+def sensors_at(track: Track, car: CarState, seg: jax.Array, d: jax.Array, s: jax.Array,
+               heading: jax.Array, angles: jax.Array) -> Sensors:
+    """The SCR sensors of a car localised at sub-segment ``seg``, lateral offset ``d`` (m,
+    + left), arc length ``s``, the track heading there ``heading``."""
     half = jnp.where(d >= 0.0, track.half_width_left[seg], track.half_width_right[seg])
     track_pos = d / half
     rays = rangefinders(track, seg, car.x, car.y, car.yaw, angles,
@@ -183,6 +194,7 @@ class SimTrackEnv:
         tyre_slip: bool | None = None,
         dynamic: bool | None = None,
         car_spread: float | dict[str, float] | None = None,
+        walls: bool | None = None,
     ) -> EnvParams:
         """Build EnvParams (host side, once): track by name/path or a :class:`Track`.
 
@@ -195,7 +207,9 @@ class SimTrackEnv:
         TORCS has its own tyres); ``dynamic`` (not None) switches the dynamic bicycle on or
         off (axle tyre forces, yaw inertia: ``sim_track.car.with_dynamics``); ``car_spread``
         (a relative spread, or {field: spread}) randomises car constants per episode (module
-        docstring; a JAX-car option).
+        docstring; a JAX-car option); ``walls`` (not None) puts TORCS's walls at the track's
+        barriers (``sim_track.walls``: a car slides along them, and ``barrier_track_pos``
+        ends no episode; a JAX-car option, TORCS has its own).
         """
         trk = load_track(track) if isinstance(track, str) else track
         angles = np.asarray(rangefinder_angles_deg, dtype=np.float64)
@@ -233,6 +247,7 @@ class SimTrackEnv:
             start_obs=jnp.zeros((n_starts, obs_lib.OBS_DIM)),
             car_spread=spread_pairs(car_spread, DYNAMIC_SPREAD_FIELDS if car.dynamic
                                     else SPREAD_FIELDS),
+            walls=bool(walls),
         )
         frac = np.arange(n_starts) / n_starts if random_start else np.zeros(n_starts)
         speed = (np.arange(n_starts) * GOLDEN % 1.0) * start_speed_kmh / MS_TO_KMH
@@ -260,13 +275,17 @@ class SimTrackEnv:
         if params.car_spread:
             car_p = scale_car(car_p, tuple(n for n, _ in params.car_spread), state.car_scale)
         car = car_step(state.car, a, car_p, params.dt, state.off_road)
-        sn = read_sensors(params.track, car, state.seg, params.rangefinder_angles)
+        seg, _, d, s, heading = localise(params.track, state.seg, car.x, car.y)
+        if params.walls:
+            car, d = walls_lib.hold(car, d, heading, *walls_lib.walls_at(params.track, seg, s),
+                                    dynamic=car_p.dynamic)
+        sn = sensors_at(params.track, car, seg, d, s, heading, params.rangefinder_angles)
         obs = sensors_obs(sn)
         half = 0.5 * params.track.length
         ds = (sn.s - state.s + half) % params.track.length - half
         ended, off, backwards, stuck, no_prog = rules_lib.check(
             sn.track_pos, sn.angle, sn.speed_x, state.no_progress, params, xp=jnp)
-        barrier = rules_lib.past_barrier(sn.track_pos, params, xp=jnp)
+        barrier = rules_lib.past_barrier(sn.track_pos, params, xp=jnp) & (not params.walls)
         terminated = ended | barrier
         t = state.t + 1
         truncated = (t >= params.max_steps) & ~terminated
@@ -326,4 +345,4 @@ def lap_length(params: EnvParams) -> float:
 
 
 __all__ = ["JAX_CAR_OPTIONS", "EnvParams", "EnvState", "SimTrackEnv", "Sensors", "read_sensors",
-           "sensors_obs", "stack_params", "with_starts", "flying_starts", "lap_length"]
+           "sensors_at", "sensors_obs", "stack_params", "with_starts", "flying_starts", "lap_length"]

@@ -10,7 +10,13 @@ TORCS 1.3.7's ``src/modules/track/track4.cpp``; version 3 uses the same rules):
   track's; an explicit ``profil steps`` count wins; a ``linear`` profile gives one;
 - a curve whose radius changes steps its radius linearly from ``radius`` to ``end radius``
   over the sub-segments and rescales their common length so the sub-arcs sum to ``arc``;
-- the start pose is the origin, heading +x; left turns increase the heading.
+- the start pose is the origin, heading +x; left turns increase the heading;
+- the walls (``AddSides`` there): each side's barrier stands at the outer edge of its border
+  and side, ``width / 2 + border width + side width`` from the centreline. A segment's side
+  runs from ``start width`` (default: the previous segment's end width; the first segment's
+  is the main track's side ``width``) to ``end width`` (default: the segment's ``width``,
+  itself defaulting to the start width), linearly over its sub-segments; a border keeps
+  its ``width`` until a segment gives another (main track's, default 0).
 
 Units are converted to SI as TORCS's ``GfParmGetNum`` does (m, ft, cm, mm, km; deg, rad).
 """
@@ -40,7 +46,8 @@ class SubSegments:
 
     Per sub-segment: start point (x, y) of the centreline, start heading (rad), signed
     curvature (1/m, positive for left turns), length (m), arc length from the start line
-    at its start (m), and the index of the XML segment it came from.
+    at its start (m), the index of the XML segment it came from, and the distance (m) from
+    the centreline to the left and right walls at its start and end (``[n, 2]`` each).
     """
 
     name: str
@@ -53,6 +60,8 @@ class SubSegments:
     length: np.ndarray
     s: np.ndarray
     segment_id: np.ndarray
+    wall_left: np.ndarray
+    wall_right: np.ndarray
     segment_names: tuple[str, ...]
     end_x: float
     end_y: float
@@ -131,6 +140,30 @@ def _steps(seg: ET.Element, length: float, global_steplen: float) -> int:
     return steps
 
 
+_SIDES = ("Left", "Right")
+
+
+def _main_sides(main: ET.Element) -> dict[str, list[float]]:
+    """Per side: [side end width, border width] before the first segment (``InitSides``)."""
+    return {side: [_num(_child(main, f"{side} Side"), "width", 0.0),
+                   _num(_child(main, f"{side} Border"), "width", 0.0)] for side in _SIDES}
+
+
+def _segment_sides(seg: ET.Element, state: dict[str, list[float]]
+                   ) -> dict[str, tuple[float, float, float]]:
+    """Per side: (side start width, side end width, border width) of a segment; updates
+    ``state`` (the running end width and border width) as ``AddSides`` does."""
+    out = {}
+    for side in _SIDES:
+        sec = _child(seg, f"{side} Side")
+        sw = _num(sec, "start width", state[side][0])
+        ew = _num(sec, "end width", _num(sec, "width", sw))
+        bw = _num(_child(seg, f"{side} Border"), "width", state[side][1])
+        state[side] = [ew, bw]
+        out[side] = (sw, ew, bw)
+    return out
+
+
 def parse_track(path: str | Path) -> SubSegments:
     """Integrate a TORCS track XML (format 3 or 4) into its sub-segments.
 
@@ -152,7 +185,8 @@ def parse_track(path: str | Path) -> SubSegments:
     global_steplen = _num(main, "profil steps length", 0.0)
 
     x = y = alf = 0.0
-    out: dict[str, list[float]] = {k: [] for k in ("x", "y", "h", "k", "len", "s", "id")}
+    out: dict[str, list] = {k: [] for k in ("x", "y", "h", "k", "len", "s", "id", "wl", "wr")}
+    sides = _main_sides(main)
     names: list[str] = []
     tot = 0.0
     for seg in segs.findall("section"):
@@ -182,8 +216,13 @@ def parse_track(path: str | Path) -> SubSegments:
             cur_len *= arc / tmp_angle
         seg_id = len(names)
         names.append(str(seg.get("name")))
+        walls = {side: (width / 2.0 + bw, sw, (ew - sw) / steps)
+                 for side, (sw, ew, bw) in _segment_sides(seg, sides).items()}
         r = radius
-        for _ in range(steps):
+        for step in range(steps):
+            for side, key in zip(_SIDES, ("wl", "wr"), strict=True):
+                base, sw, kew = walls[side]
+                out[key].append((base + sw + step * kew, base + sw + (step + 1) * kew))
             if kind != "str" and dradius != 0:
                 cur_arc = cur_len / r
             turn = 0.0 if kind == "str" else (cur_arc if kind == "lft" else -cur_arc)
@@ -217,6 +256,7 @@ def parse_track(path: str | Path) -> SubSegments:
         width=float(width),
         x=arr["x"], y=arr["y"], heading=arr["h"], curvature=arr["k"],
         length=arr["len"], s=arr["s"], segment_id=arr["id"].astype(np.int32),
+        wall_left=arr["wl"], wall_right=arr["wr"],
         segment_names=tuple(names), end_x=float(x), end_y=float(y), end_heading=float(alf),
     )
 

@@ -48,7 +48,9 @@ class Track:
     Sub-segment arrays have length ``N`` (padded beyond ``n_seg``); ``x, y`` is the
     centreline start point of each sub-segment, ``heading`` its start heading (rad),
     ``curvature`` signed (1/m, + left), ``s`` the arc length from the start line (m).
-    ``half_width_left/right`` are the road half-widths (m; trackPos = +/-1 at the edges).
+    ``half_width_left/right`` are the road half-widths (m; trackPos = +/-1 at the edges);
+    ``wall_left/right`` [N, 2] the distance (m) from the centreline to each side's wall at
+    the sub-segment's start and end (linear between; ``sim_track.walls``).
     Edge primitives: lines ``line_a`` (start, [L, 2 sides, 2]) and ``line_e`` (vector);
     arcs ``arc_c`` (centre), ``arc_r`` (radius), ``arc_a``/``arc_b`` (start/end radial
     vectors), ``arc_o`` (+1 counter-clockwise, -1 clockwise); both kinds reach
@@ -68,6 +70,8 @@ class Track:
     s: jax.Array
     half_width_left: jax.Array
     half_width_right: jax.Array
+    wall_left: jax.Array
+    wall_right: jax.Array
     line_a: jax.Array
     line_e: jax.Array
     arc_c: jax.Array
@@ -232,6 +236,7 @@ def track_from_subsegments(sub: SubSegments) -> Track:
         x=f32(sub.x), y=f32(sub.y), heading=f32(sub.heading), curvature=f32(sub.curvature),
         seg_len=f32(sub.length), s=f32(sub.s),
         half_width_left=f32(np.full(sub.n, hw)), half_width_right=f32(np.full(sub.n, hw)),
+        wall_left=f32(sub.wall_left), wall_right=f32(sub.wall_right),
         line_a=f32(e["line_a"]), line_e=f32(e["line_e"]),
         arc_c=f32(e["arc_c"]), arc_r=f32(e["arc_r"]), arc_a=f32(e["arc_a"]),
         arc_b=f32(e["arc_b"]), arc_o=f32(e["arc_o"]),
@@ -264,7 +269,8 @@ def _run_lengths(length: np.ndarray, k: int) -> np.ndarray:
 
 # ---- shipped data ---------------------------------------------------------------------
 
-_FIELDS = ("x", "y", "heading", "curvature", "length", "s", "segment_id")
+_FIELDS = ("x", "y", "heading", "curvature", "length", "s", "segment_id", "wall_left",
+           "wall_right")
 
 
 def save_subsegments(sub: SubSegments, path: Path, provenance: dict) -> None:
@@ -324,7 +330,7 @@ def pad_track(track: Track, n_seg: int, n_line: int, n_arc: int, w_line: int,
 
     seg = {k: _pad_rows(getattr(track, k), n_seg) for k in
            ("x", "y", "heading", "curvature", "seg_len", "half_width_left",
-            "half_width_right")}
+            "half_width_right", "wall_left", "wall_right")}
     seg["s"] = jnp.concatenate([track.s, jnp.full((n_seg - track.s.shape[0],), jnp.inf,
                                                    track.s.dtype)])
     lines = {k: _pad_rows(getattr(track, k), n_line) for k in ("line_a", "line_e")}

@@ -39,7 +39,7 @@ def test_parser_reproduces_shipped_data(name):
     shipped = load_subsegments(DATA / f"{name}.npz")
     length, n = TORCS_FIGURES[name]
     assert sub.n == n and abs(sub.total_length - length) < 0.02
-    for field in ("x", "y", "heading", "curvature", "length", "s"):
+    for field in ("x", "y", "heading", "curvature", "length", "s", "wall_left", "wall_right"):
         np.testing.assert_allclose(getattr(sub, field), getattr(shipped, field), atol=1e-9)
 
 

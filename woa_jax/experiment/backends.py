@@ -56,7 +56,8 @@ def car_options(cfg: ExperimentConfig) -> dict[str, Any]:
     gets them (TORCS drops the JAX car's own), and the saved agents record them."""
     m = cfg.gear_down_margin_kmh
     return ({"gear_down_margin_kmh": m} if m else {}) | (
-        {} if cfg.jax_car == "kinematic" else {cfg.jax_car: True})
+        {} if cfg.jax_car == "kinematic" else {cfg.jax_car: True}) | (
+        {"walls": True} if cfg.walls else {})
 
 
 def env_rules(cfg: ExperimentConfig) -> dict[str, Any]:

@@ -84,6 +84,7 @@ class ExperimentConfig:
     no_progress_steps: int = -1  # -1 = the rule set's own
     gear_down_margin_kmh: float = 0.0  # the shared gearbox's hysteresis (both backends)
     jax_car: str = "kinematic"  # the JAX car's model (jaxsim only; TORCS has its own car)
+    walls: bool = False  # TORCS's walls hold the JAX car at the track's barriers (jaxsim)
     val_episodes: int = 10
     val_max_steps: int = 10_000
     val_random_start: bool = False  # validation episodes start anywhere (jaxsim)
@@ -172,6 +173,10 @@ HELP = {
     "tolerances, and more of the laps its agents learn hold in TORCS, see "
     "benchmarks.agent_transfer; about 0.8x the env steps per second; it learns laps more "
     "slowly: seed 0's quick run on it lapped nothing within 100k steps)",
+    "walls": "the JAX car meets TORCS's walls (--backend jaxsim; sim_track.walls): at each "
+    "side's barrier from the track XML a car slides along the wall as TORCS's does, and "
+    "under --episode-rules reference an episode no longer ends at the JAX car's barrier "
+    "stand-in (|trackPos| 1.6), so off-road driving is punished on both backends alike",
     "no_progress_steps": "override the rule set's no-progress rule: end an episode after "
     "this many consecutive steps below 5 km/h of progress (0 = never; -1 = the set's own)",
     "random_start": "start each training episode at one of 64 points along the track "
