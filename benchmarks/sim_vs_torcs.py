@@ -10,7 +10,10 @@ of Alpine-1 (lap time, distance), and a trained agent of issue 16's benchmark dr
 Alpine-1 greedily (closed loop: mean and top speed, time at the shift thresholds; and its
 greedy distance from the line on both tracks, TORCS against the JAX car), and the
 scripted driver's steering at held speeds through Aalborg's first three corners (the
-cornering limit per corner, and the path's trackPos in both backends).
+cornering limit per corner, and the path's trackPos in both backends), and a driver pressing
+the car to Aalborg's left, then right wall at 50 km/h (TORCS's walls; the JAX car with
+``walls``, ``sim_track.walls``: the trackPos it is held at, its speed there, its distance;
+tolerances 5 %, 10 %, 10 %, this benchmark's own).
 Straight-line manoeuvres run on e-track-2's 600 m start
 straight (TORCS; the JAX car on a flat straight, steer 0; TORCS steers to the axis); both
 gearboxes follow ``sim_track.gearbox``, except that TORCS reaches 200 km/h by shifting at
@@ -710,6 +713,64 @@ def weaving(quick: bool, margin: float = HYSTERESIS_KMH
 PEDALS = ((1.0, 0.0), (0.7, 0.0), (0.7, 0.021), (1.0, 0.021), (0.4, 0.0))
 
 
+WALL_HUG_KMH = 50.0
+
+
+def _hug(s, target: float) -> tuple[float, float, float, int]:
+    """The wall-hugging driver: steer toward trackPos ``target`` (beyond the walls), hold
+    WALL_HUG_KMH; automatic gears."""
+    steer = max(-1.0, min(1.0, s["angle"][0] * 10 / math.pi - (s["trackPos"][0] - target) * 0.1))
+    return steer, 1.0 if s["speedX"][0] < WALL_HUG_KMH else 0.0, 0.0, _rpm_gear(s)
+
+
+@jax.jit
+def _jax_hug(params, target):
+    env = SimTrackEnv()
+    obs, st = env.reset(jax.random.key(0), params)
+
+    def body(c, _):
+        obs, st = c
+        ang, pos, v = obs[0] * jnp.pi, obs[20], obs[21] * 300.0
+        steer = jnp.clip(ang * 10 / jnp.pi - (pos - target) * 0.1, -1.0, 1.0)
+        a = jnp.stack([steer, jnp.where(v < WALL_HUG_KMH, 1.0, 0.0), 0.0])
+        obs2, st2, _, _, _, info = env.step(jax.random.key(0), st, a, params)
+        return (obs2, st2), (info["distance_raced"], info["terminal_obs"][20],
+                             info["terminal_obs"][21] * 300.0)
+    return jax.lax.scan(body, (obs, st), None, length=WALL_HUG_STEPS)[1]
+
+
+WALL_HUG_STEPS = 9000
+
+
+def walls(quick: bool) -> list[dict[str, Any]]:
+    """Aalborg's walls: the same driver pressing the car to the left, then the right wall
+    at 50 km/h (TORCS; the JAX car with ``walls``): the trackPos it is held at, its speed
+    along the wall, and the distance it covers."""
+    n = 3000 if quick else WALL_HUG_STEPS
+    params = SimTrackEnv().default_params("aalborg", rules="reference", walls=True,
+                                          max_steps=100_000, car=jax_car(), **jax_env_kw())
+    out = []
+    for side, target in (("left", 5.0), ("right", -5.0)):
+        rec = torcs_run("aalborg", lambda s, k, t=target: _hug(s, t), n)
+        td = np.array([r["dist"] for r in rec])
+        tp = np.array([r["pos"] for r in rec])
+        tv = np.array([r["v"] for r in rec])
+        jd, jp, jv = (np.asarray(a)[:n] for a in _jax_hug(params, jnp.float32(target)))
+        held = np.abs(tp) > 1.0  # TORCS's car off the road, at or toward the wall
+        jp_at = np.interp(td[held], jd, jp)
+        name = f"walls, Aalborg {side}, pressed at {WALL_HUG_KMH:g} km/h"
+        out.append(metric(f"{name}: median |trackPos| off the road", "trackPos",
+                          float(np.median(np.abs(tp[held]))),
+                          float(np.median(np.abs(jp_at))), 0.05))
+        out[-1]["median_abs_diff"] = float(np.median(np.abs(jp_at - tp[held])))
+        out.append(metric(f"{name}: median speed off the road", "km/h",
+                          float(np.median(tv[held])),
+                          float(np.median(np.interp(td[held], jd, jv))), 0.10))
+        out.append(metric(f"{name}: distance in {n} steps", "m", float(td[-1]),
+                          float(jd[-1]), 0.10))
+    return out
+
+
 def worst_trace_error(tt: np.ndarray, tv: np.ndarray, jt: np.ndarray, jv: np.ndarray,
                       t_end: float) -> float:
     """trace_metric's worst relative speed error at 0.5 s samples up to ``t_end``."""
@@ -797,6 +858,7 @@ def main() -> None:
     metrics += weave
     traces.update(weave_traces)
     metrics += rolling_fit(grids["rolling_grid"])
+    metrics += walls(args.quick)
     laps, lap_traces = scripted_laps(args.quick)
     metrics += laps
     traces.update(lap_traces)

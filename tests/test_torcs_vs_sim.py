@@ -149,3 +149,17 @@ def test_the_dynamic_car_weaves_as_real_torcs_does(weaving_rows):
     rows = [r for r in weaving_rows if r["name"].endswith("(JAX car with the dynamic bicycle)")]
     assert len(rows) == 5 and all(r["ok"] for r in rows), rows
     assert rows[-1]["torcs"] < 0.8 * rows[0]["torcs"]  # the widest wave costs TORCS > 20 %
+
+
+def test_the_jax_car_is_held_at_torcs_walls_where_torcs_holds_it():
+    """Pressed to Aalborg's left and right walls at 50 km/h (real TORCS; the JAX car with
+    walls): held at the same trackPos (median within 5 %, TORCS's walls from the track XML)
+    and at TORCS's speed along them."""
+    from benchmarks.sim_vs_torcs import walls
+
+    rows = {r["name"]: r for r in walls(quick=True)}
+    for side in ("left", "right"):
+        name = f"walls, Aalborg {side}, pressed at 50 km/h"
+        held = rows[f"{name}: median |trackPos| off the road"]
+        assert held["ok"] and held["torcs"] > 1.05 and held["median_abs_diff"] < 0.05, held
+        assert rows[f"{name}: median speed off the road"]["ok"]
