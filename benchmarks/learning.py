@@ -223,6 +223,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--dynamic-car", action="store_true",
                     help="the JAX car with its dynamic bicycle (axle tyre forces from TORCS's "
                     "magic formula, yaw inertia: sim_track.car.with_dynamics)")
+    ap.add_argument("--walls", action="store_true",
+                    help="TORCS's walls on the JAX car (sim_track.walls): a car slides along "
+                    "the track's barriers instead of ending its episode past |trackPos| 1.6 "
+                    "under the reference rules")
     ap.add_argument("--car-spread", type=float, default=None, metavar="S",
                     help="train on a randomised JAX car: each episode scales the constants of "
                     "sim_track.car.SPREAD_FIELDS (DYNAMIC_SPREAD_FIELDS with --dynamic-car) by "
@@ -260,12 +264,13 @@ def nets(arg: str) -> tuple[tuple[int, ...], tuple[int, int]]:
 
 def car_options(args: Any) -> dict:
     """The env keywords of the car options given: the gearbox's hysteresis (both backends)
-    and the JAX car's tyre slip or dynamic bicycle (``torcs_options`` drops those for
+    and the JAX car's tyre slip, dynamic bicycle or walls (``torcs_options`` drops those for
     TORCS)."""
     m = getattr(args, "gear_down_margin", 0.0)
     return ({"gear_down_margin_kmh": m} if m else {}) | (
         {"tyre_slip": True} if getattr(args, "tyre_slip", False) else {}) | (
-        {"dynamic": True} if getattr(args, "dynamic_car", False) else {})
+        {"dynamic": True} if getattr(args, "dynamic_car", False) else {}) | (
+        {"walls": True} if getattr(args, "walls", False) else {})
 
 
 def torcs_options(env_kw: dict) -> dict:

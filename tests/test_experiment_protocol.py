@@ -351,6 +351,11 @@ def test_engine_passes_random_start_per_purpose():
         dyn._env(dyn.env_factory, cfg.train_track, cfg.max_steps, 2, purpose)
     assert [c[4].get("dynamic") for c in calls] == [True, True, True]
     calls.clear()
+    walled = experiment.Engine(cfg.replace(walls=True), env_factory=factory)
+    for purpose in ("train", "validate", "drive"):
+        walled._env(walled.env_factory, cfg.train_track, cfg.max_steps, 2, purpose)
+    assert [c[4].get("walls") for c in calls] == [True, True, True]
+    calls.clear()
     fly = experiment.Engine(cfg.replace(start_speed_kmh=150.0, val_random_start=False),
                             env_factory=factory)
     fly._env(fly.env_factory, cfg.train_track, cfg.max_steps, 2, "train")
@@ -384,7 +389,8 @@ def test_the_torcs_factory_drops_the_jax_cars_own_options(monkeypatch):
     monkeypatch.setattr(backends.torcs_bridge, "make_batch_env",
                         lambda **kw: got.update(kw) or ("benv", "params"))
     assert backends.torcs_env("aalborg", 100, 2, "validate", dynamic=True, tyre_slip=True,
-                              gear_down_margin_kmh=3.0, rules="paper") == ("benv", "params")
+                              walls=True, gear_down_margin_kmh=3.0,
+                              rules="paper") == ("benv", "params")
     assert got == {"track": "aalborg", "max_steps": 100, "n": 2, "purpose": "validate",
                    "gear_down_margin_kmh": 3.0, "rules": "paper", "step_mode": None}
     # the run's resolved step mode reaches the bridge as an argument (no environment read)
