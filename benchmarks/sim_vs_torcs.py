@@ -768,7 +768,21 @@ def walls(quick: bool) -> list[dict[str, Any]]:
                           float(np.median(np.interp(td[held], jd, jv))), 0.10))
         out.append(metric(f"{name}: distance in {n} steps", "m", float(td[-1]),
                           float(jd[-1]), 0.10))
+        stop = _first_stop(td, tv)
+        if stop is not None:  # where a wall stopped TORCS's car (or the JAX car's last metre)
+            jstop = _first_stop(jd, jv)
+            out.append(metric(f"{name}: where the car first stops at a wall", "m", stop,
+                              jd[-1] if jstop is None else jstop, 0.05))
     return out
+
+
+def _first_stop(d: np.ndarray, v: np.ndarray) -> float | None:
+    """The distance at which the car, once past 30 km/h, first falls below 2 km/h."""
+    moving = np.flatnonzero(v > 30.0)
+    if moving.size == 0:
+        return None
+    slow = np.flatnonzero(v[moving[0]:] < 2.0)
+    return None if slow.size == 0 else float(d[moving[0] + slow[0]])
 
 
 def worst_trace_error(tt: np.ndarray, tv: np.ndarray, jt: np.ndarray, jv: np.ndarray,

@@ -277,8 +277,8 @@ class SimTrackEnv:
         car = car_step(state.car, a, car_p, params.dt, state.off_road)
         seg, _, d, s, heading = localise(params.track, state.seg, car.x, car.y)
         if params.walls:
-            car, d = walls_lib.hold(car, d, heading, *walls_lib.walls_at(params.track, seg, s),
-                                    dynamic=car_p.dynamic)
+            car, d = walls_lib.hold(car, d, heading, walls_lib.walls_at(params.track, seg, s),
+                                    car_p, params.dt)
         sn = sensors_at(params.track, car, seg, d, s, heading, params.rangefinder_angles)
         obs = sensors_obs(sn)
         half = 0.5 * params.track.length

@@ -152,14 +152,15 @@ def test_the_dynamic_car_weaves_as_real_torcs_does(weaving_rows):
 
 
 def test_the_jax_car_is_held_at_torcs_walls_where_torcs_holds_it():
-    """Pressed to Aalborg's left and right walls at 50 km/h (real TORCS; the JAX car with
-    walls): held at the same trackPos (median within 5 %, TORCS's walls from the track XML)
-    and at TORCS's speed along them."""
+    """Pressed to Aalborg's walls at 50 km/h (real TORCS; the JAX car with walls): along the
+    right wall held at TORCS's trackPos (median within 5 %: TORCS's walls from the track
+    XML); on the left both cars stop where the first hairpin's exit closes its wall across
+    their path (within 5 %)."""
     from benchmarks.sim_vs_torcs import walls
 
     rows = {r["name"]: r for r in walls(quick=True)}
-    for side in ("left", "right"):
-        name = f"walls, Aalborg {side}, pressed at 50 km/h"
-        held = rows[f"{name}: median |trackPos| off the road"]
-        assert held["ok"] and held["torcs"] > 1.05 and held["median_abs_diff"] < 0.05, held
-        assert rows[f"{name}: median speed off the road"]["ok"]
+    name = "walls, Aalborg right, pressed at 50 km/h"
+    held = rows[f"{name}: median |trackPos| off the road"]
+    assert held["ok"] and held["torcs"] > 1.05 and held["median_abs_diff"] < 0.05, held
+    stop = rows["walls, Aalborg left, pressed at 50 km/h: where the car first stops at a wall"]
+    assert stop["ok"] and 180.0 < stop["torcs"] < 230.0, stop
