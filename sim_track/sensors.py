@@ -142,8 +142,10 @@ def rangefinders(track: Track, seg: jax.Array, x: jax.Array, y: jax.Array, yaw: 
 
     Capped at ``max_range``. Valid for a car on the road; the env reports -1 off it.
     """
-    ray = yaw + angles
-    dx, dy = jnp.cos(ray), jnp.sin(ray)
+    # the rays as rotations of their car-frame directions: one sine and cosine per car, not
+    # per ray (cos(yaw + a) = cos yaw cos a - sin yaw sin a; cos a and sin a are shared)
+    c, s, ca, sa = jnp.cos(yaw), jnp.sin(yaw), jnp.cos(angles), jnp.sin(angles)
+    dx, dy = c * ca - s * sa, s * ca + c * sa
     lines = _line_terms(track, track.line_win[seg], x, y)
     arcs = _arc_terms(track, track.arc_win[seg], x, y)
     # Materialise the gathered per-edge terms once: without the barrier XLA fuses the
