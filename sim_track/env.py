@@ -147,6 +147,12 @@ def sensors_obs(sn: Sensors) -> jax.Array:
                              sn.speed_z, sn.wheel_spin, sn.rpm, xp=jnp)
 
 
+def _computed_once(x: jax.Array) -> jax.Array:
+    """``x`` itself, materialised: XLA CPU would redo the long chain of cheap ops behind it
+    inside every fusion that reads it (and drops optimization_barrier), but never fuses a sort."""
+    return jax.lax.sort(jnp.stack([x, x]), dimension=0)[0]
+
+
 def _start_state(params: EnvParams, k: jax.Array) -> EnvState:
     pose = params.start_pose[k]
     z = jnp.zeros((), jnp.int32)
@@ -274,7 +280,9 @@ class SimTrackEnv:
         nxt = EnvState(car=car, seg=sn.seg, s=sn.s, t=t, no_progress=no_prog,
                        distance=state.distance + ds, off_road=off, car_scale=state.car_scale)
         obs_reset, st_reset = self.reset(key, params)
-        done = terminated | truncated
+        # the auto-reset's selects read done for every obs and state value (car and episode
+        # rules behind it): without this, about 1.7x the step's time on CPU
+        done = _computed_once(terminated | truncated)
         state_out = jax.tree.map(lambda r, n: jnp.where(done, r, n), st_reset, nxt)
         info = {"terminal_obs": obs, "distance": ds, "distance_raced": nxt.distance,
                 "off_track": off, "backwards": backwards, "no_progress": stuck,
