@@ -18,7 +18,8 @@ the road (|trackPos| > 1) where ``offroad_ends`` ("paper"). Where it does not
 rolling resistance: ``sim_track.car``), its rays reading -1, until it is back on the road
 or past ``barrier_track_pos`` (without ``walls`` this car has no barriers: that ends the
 episode, ``info["barrier"]``; with ``walls`` TORCS's walls hold it at the track's barriers,
-``sim_track.walls``, and it slides along them as TORCS's car does). Truncated: ``max_steps`` steps reached (and not terminated).
+``sim_track.walls``: it slides along them, or sticks, as TORCS's car does). Truncated:
+``max_steps`` steps reached (and not terminated).
 
 Starts: at rest, centred, on the start line, or with ``random_start`` on one of
 ``n_starts`` evenly spaced points of the centreline, drawn uniformly at each reset; the
@@ -353,4 +354,5 @@ def lap_length(params: EnvParams) -> float:
 
 
 __all__ = ["JAX_CAR_OPTIONS", "EnvParams", "EnvState", "SimTrackEnv", "Sensors", "read_sensors",
-           "sensors_at", "sensors_obs", "stack_params", "with_starts", "flying_starts", "lap_length"]
+           "sensors_at", "sensors_obs", "stack_params", "with_starts", "flying_starts",
+           "lap_length"]

@@ -33,7 +33,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from sim_track.car import BODY_LENGTH_M, BODY_WIDTH_M, G, CarParams, CarState, magic_formula
+from sim_track.car import BODY_LENGTH_M, BODY_WIDTH_M, CarParams, CarState, G, magic_formula
 from sim_track.tracks import Track
 
 WALL_REBOUND = 0.5  # tTrackSurface kRebound default (track4.cpp AddTrackSurface)
