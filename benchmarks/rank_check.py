@@ -46,8 +46,8 @@ def draw_sets(k: int, seed: int, space_name: str = "wide") -> dict[str, np.ndarr
 def backend_fitness(backend: str, values: dict[str, np.ndarray], steps: int, seed: int,
                     work: Path, car: dict[str, Any] | None = None) -> tuple[np.ndarray, float]:
     """Train the sets as one population on one backend; (fitness per set, wall seconds).
-    ``car``: config options of the car (jax_car, gear_down_margin_kmh, walls; TORCS takes the
-    gearbox's)."""
+    ``car``: config options of the car and the rules (jax_car, gear_down_margin_kmh, walls,
+    no_progress_steps; TORCS takes the gearbox's and the rules')."""
     import jax
 
     from woa_jax.experiment import Experiment, config
@@ -113,10 +113,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="the gearbox's hysteresis on both backends (default 0)")
     ap.add_argument("--walls", action="store_true",
                     help="TORCS's walls on the JAX car (the pipeline's --walls)")
+    ap.add_argument("--no-progress-steps", type=int, default=-1, metavar="N",
+                    help="both backends: an episode ends after N steps below 5 km/h (the "
+                    "pipeline's --no-progress-steps; default -1, the quick preset's rules)")
     ap.add_argument("--out", default=str(RESULTS / "rank_check.json"))
     args = ap.parse_args(argv)
     car = {"jax_car": args.jax_car, "gear_down_margin_kmh": args.gear_down_margin_kmh,
-           "walls": args.walls}
+           "walls": args.walls, "no_progress_steps": args.no_progress_steps}
     from woa_jax.experiment.runtime import deterministic_cpu
 
     deterministic_cpu()

@@ -6,22 +6,26 @@ reference rules (episodes end only backwards or after 10,000 steps), N steps in 
 per-episode steps, reward, steps below 5 km/h and off the road, distance.
 
     python docs/notes/scripts/issue13_noise_drive.py torcs 20000
-    python docs/notes/scripts/issue13_noise_drive.py jax 20000 [walls] [dyn]
+    python docs/notes/scripts/issue13_noise_drive.py jax 20000 [walls] [dyn] [np100]
+
+``np100``: with the no-progress rule too (5 km/h for 100 steps ends an episode).
 """
 import sys
 
 import numpy as np
 
 backend, n_total = sys.argv[1], int(sys.argv[2])
+rules = {"rules": "reference", "max_steps": 10_000,
+         "no_progress_steps": 100 if "np100" in sys.argv else None}
 if backend == "torcs":
     from torcs_bridge.gym_env import TorcsEnv
 
-    env = TorcsEnv("aalborg", rules="reference", max_steps=10_000)
+    env = TorcsEnv("aalborg", **rules)
 else:
     from sim_track.gym import SimTrackGymEnv
 
-    env = SimTrackGymEnv("aalborg", rules="reference", max_steps=10_000,
-                         walls="walls" in sys.argv, dynamic="dyn" in sys.argv)
+    env = SimTrackGymEnv("aalborg", walls="walls" in sys.argv, dynamic="dyn" in sys.argv,
+                         **rules)
 rng = np.random.default_rng(0)
 steps, eps = 0, []
 while steps < n_total:
