@@ -43,3 +43,24 @@ def test_table_ranks_each_backend_by_fitness():
     assert rows[0].startswith("| reference") and rows[0].endswith("10 (3) | 5 (2) |")
     assert rows[1].endswith("30 (1) | 1 (3) |")
     assert "Spearman's rho between backends: -0.500" in md
+
+
+def test_the_car_and_rule_options_reach_both_backends(monkeypatch, tmp_path):
+    import json
+
+    from benchmarks import rank_check
+
+    seen = []
+
+    def fake(backend, values, steps, seed, work, car):
+        seen.append((backend, steps, car))
+        return np.arange(len(values["gamma"]), dtype=np.float64), 0.0
+
+    monkeypatch.setattr(rank_check, "backend_fitness", fake)
+    out = tmp_path / "r.json"
+    assert rank_check.main(["--walls", "--no-progress-steps", "100", "--steps", "500",
+                            "--out", str(out)]) == 0
+    car = {"jax_car": "kinematic", "gear_down_margin_kmh": 0.0, "walls": True,
+           "no_progress_steps": 100}
+    assert seen == [("jaxsim", 500, car), ("torcs", 500, car)]
+    assert json.loads(out.read_text())["car"] == car
