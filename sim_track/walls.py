@@ -1,4 +1,4 @@
-"""TORCS's walls on the JAX car: a car that reaches a barrier slides along it.
+"""TORCS's walls on the JAX car: a car that reaches a barrier slides along it, or sticks.
 
 TORCS (simuv2's ``SimCarCollideXYScene``) checks each corner of the car against the track's
 outer edges, the walls at the outer edge of each side's border and side
@@ -6,9 +6,9 @@ outer edges, the walls at the outer edge of each side's border and side
 wall moves the car back along the wall's normal and takes off part of the corner's
 velocity into the wall: the barrier surface's friction share (0 for the barriers of Aalborg
 and Alpine-1) and its rebound share (``WALL_REBOUND``: TORCS's default surface rebound,
-which neither track's barriers override). Nothing slows the car along the wall, so a car
-pressed against it keeps its speed (measured: car1-trb1 held 50 km/h along Aalborg's walls,
-its trackPos within 0.01-0.02 of the reach computed here).
+which neither track's barriers override). The wall itself takes no speed along it: pressed
+gently to Aalborg's walls car1-trb1 held 50 km/h, its trackPos within 0.01-0.02 of the
+reach computed here; what stops it where a wall closes across its path is its tyres.
 
 Here the car is a rectangle of car1-trb1's overall length and width
 (``sim_track.car.BODY_LENGTH_M``, ``BODY_WIDTH_M``); at heading ``a`` to the track its
@@ -20,8 +20,9 @@ every step, where TORCS's car slides along the wall with its tyres at a slip ang
 slows it is their sideways force, whose share along the wall is a drag. So a kinematic car
 pointing into the wall at ``a_w`` to it (the wall's own direction: it narrows or widens the
 side) slows by ``mu g MF(|sin a_w|) |sin a_w|`` (``mu``: the car's road grip; ``MF``:
-TORCS's magic formula, ``sim_track.car.magic_formula``). Pressed gently it keeps its speed;
-driven into a wall that closes across its path it stops, as TORCS's car does: an untrained
+TORCS's magic formula, ``sim_track.car.magic_formula``). Pressed gently it keeps most of
+its speed (along Aalborg's right wall at 50 km/h: 41 km/h median, TORCS's 50); driven
+into a wall that closes across its path it stops, as TORCS's car does: an untrained
 agent's exploration (steer 0.3 N, accel 0.5 + 0.1 N) on Aalborg under the reference rules
 stays stuck at the first hairpin's wall for 94 % of 20,000 steps in both backends.
 """
