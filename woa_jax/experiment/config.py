@@ -174,9 +174,10 @@ HELP = {
     "benchmarks.agent_transfer; about 0.8x the env steps per second; it learns laps more "
     "slowly: seed 0's quick run on it lapped nothing within 100k steps)",
     "walls": "the JAX car meets TORCS's walls (--backend jaxsim; sim_track.walls): at each "
-    "side's barrier from the track XML a car slides along the wall as TORCS's does, and "
-    "under --episode-rules reference an episode no longer ends at the JAX car's barrier "
-    "stand-in (|trackPos| 1.6), so off-road driving is punished on both backends alike",
+    "side's barrier from the track XML a car slides along the wall, or sticks at it, as "
+    "TORCS's does, and under --episode-rules reference an episode no longer ends at the JAX "
+    "car's barrier stand-in (|trackPos| 1.6). Under the reference rules add "
+    "--no-progress-steps 100, or a stuck car waits out its episode on both backends",
     "no_progress_steps": "override the rule set's no-progress rule: end an episode after "
     "this many consecutive steps below 5 km/h of progress (0 = never; -1 = the set's own)",
     "random_start": "start each training episode at one of 64 points along the track "
