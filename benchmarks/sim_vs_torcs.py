@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
 import math
 import time
 from pathlib import Path
@@ -723,8 +724,8 @@ def _hug(s, target: float) -> tuple[float, float, float, int]:
     return steer, 1.0 if s["speedX"][0] < WALL_HUG_KMH else 0.0, 0.0, _rpm_gear(s)
 
 
-@jax.jit
-def _jax_hug(params, target):
+@functools.partial(jax.jit, static_argnums=2)
+def _jax_hug(params, target, n):
     env = SimTrackEnv()
     obs, st = env.reset(jax.random.key(0), params)
 
@@ -736,17 +737,14 @@ def _jax_hug(params, target):
         obs2, st2, _, _, _, info = env.step(jax.random.key(0), st, a, params)
         return (obs2, st2), (info["distance_raced"], info["terminal_obs"][20],
                              info["terminal_obs"][21] * 300.0)
-    return jax.lax.scan(body, (obs, st), None, length=WALL_HUG_STEPS)[1]
-
-
-WALL_HUG_STEPS = 9000
+    return jax.lax.scan(body, (obs, st), None, length=n)[1]
 
 
 def walls(quick: bool) -> list[dict[str, Any]]:
     """Aalborg's walls: the same driver pressing the car to the left, then the right wall
     at 50 km/h (TORCS; the JAX car with ``walls``): the trackPos it is held at, its speed
     along the wall, and the distance it covers."""
-    n = 3000 if quick else WALL_HUG_STEPS
+    n = 3000 if quick else 9000
     params = SimTrackEnv().default_params("aalborg", rules="reference", walls=True,
                                           max_steps=100_000, car=jax_car(), **jax_env_kw())
     out = []
@@ -755,7 +753,7 @@ def walls(quick: bool) -> list[dict[str, Any]]:
         td = np.array([r["dist"] for r in rec])
         tp = np.array([r["pos"] for r in rec])
         tv = np.array([r["v"] for r in rec])
-        jd, jp, jv = (np.asarray(a)[:n] for a in _jax_hug(params, jnp.float32(target)))
+        jd, jp, jv = (np.asarray(a) for a in _jax_hug(params, jnp.float32(target), n))
         held = np.abs(tp) > 1.0  # TORCS's car off the road, at or toward the wall
         jp_at = np.interp(td[held], jd, jp)
         name = f"walls, Aalborg {side}, pressed at {WALL_HUG_KMH:g} km/h"
